@@ -1,0 +1,29 @@
+# mmdesign: every target bootstraps its own virtual environment (.venv) on a fresh machine.
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+SPECS := $(filter-out specs/reactor_plant.yaml,$(wildcard specs/*.yaml))
+
+.PHONY: all venv generate test bench firmware clean
+
+all: generate
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e '.[test]'
+	touch $(STAMP)
+
+venv: $(STAMP)
+
+## generate: design, render, compile and verify every spec in specs/ into generated/<name>/
+generate: $(STAMP)
+	@for s in $(SPECS); do $(PY) -m mmdesign generate $$s || exit $$?; done
+
+## test: the whole test suite
+test: $(STAMP)
+	$(PY) -m pytest -q
+
+clean:
+	rm -rf build dist *.egg-info .pytest_cache

@@ -1,0 +1,58 @@
+"""Stage 3: multimodel -> certified design (LQ bank, UIMO gains, certificate).
+
+:func:`design` is the pure function of this stage; :mod:`.artifact` writes it as ``design.json``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from ..errors import DesignError
+from ..model import Multimodel, build_multimodel
+from ..spec import Spec
+from .certificate import Certificate, certify
+from .lq import LqGain, design_bank
+from .uimo import ObserverGains, bound_explanation, largest_feasible, solve_lmi, solve_structured
+
+SOLVERS = {"lmi": solve_lmi, "structured": solve_structured}
+
+
+@dataclass(frozen=True)
+class Design:
+    """Everything the reference and the code generator need, certified."""
+
+    spec: Spec
+    mm: Multimodel
+    bank: tuple[LqGain, ...]
+    observer: ObserverGains
+    certificate: Certificate
+    alpha_requested: float | None  # None: 'max'
+
+
+def design_observer(mm: Multimodel) -> ObserverGains:
+    """Solve Theorem 1 at the spec's decay rate, or at the largest feasible one for 'max'."""
+    obs = mm.spec.observer
+    solve = SOLVERS[obs.synthesis]
+    if obs.decay_rate is not None:
+        g = solve(mm, obs.decay_rate)
+        if g is not None:
+            return g
+        best = largest_feasible(mm, solve)
+        if best is None:
+            raise DesignError(f"the LMIs (23)-(24) are infeasible for every decay rate: {bound_explanation(mm)}")
+        raise DesignError(
+            f"the LMIs (23)-(24) are infeasible at observer.decay_rate = {obs.decay_rate:g}; the largest "
+            f"certified decay rate is {best.alpha:.6g}, because {bound_explanation(mm)}. Set "
+            f"observer.decay_rate below {best.alpha:.6g} or to 'max'")
+    best = largest_feasible(mm, solve)
+    if best is None:
+        raise DesignError(f"the LMIs (23)-(24) are infeasible for every decay rate: {bound_explanation(mm)}")
+    return best
+
+
+def design(spec: Spec) -> Design:
+    """Controller bank (4)-(6), observer gains (23)-(25) and their certificate."""
+    mm = build_multimodel(spec)
+    bank = design_bank(mm)
+    gains = design_observer(mm)
+    cert = certify(mm, gains)
+    return Design(spec, mm, bank, gains, cert, spec.observer.decay_rate)

@@ -1,0 +1,89 @@
+"""A-posteriori certificate of the observer: every LMI block and vertex error matrix, in numpy.
+
+A solver's status is never trusted. Before the gains are used, this checks:
+
+* X-bar = X-bar^T > 0;
+* the equality constraints (24): X T-bar + S C-bar_i T-bar = 0;
+* every block of (23) for i, j = 1..Nm is positive definite;
+* every vertex error matrix N_ij = (I + E C-bar_i) A-bar - K C-bar_j (eqs. (22), (25), (42))
+  satisfies N_ij' X N_ij < (1 - 2 alpha) X, hence spectral radius < sqrt(1 - 2 alpha) < 1.
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from ..errors import DesignError
+from ..model import Multimodel
+from .uimo import ObserverGains
+
+REL_TOL = 1e-10  # a positive definite block must have lambda_min > REL_TOL * lambda_max
+
+
+@dataclass(frozen=True)
+class Certificate:
+    """The figures checked; ``design.json`` stores them under ``certificate``."""
+
+    alpha: float
+    X_min_eig: float
+    X_cond: float
+    lmi_min_eig: float  # smallest eigenvalue over all blocks of (23)
+    lmi_min_eig_relative: float  # the same, divided by the block's largest eigenvalue
+    decrease_min_eig: float  # min over ij of lambda_min((1-2a) X - N_ij' X N_ij)
+    max_spectral_radius: float  # max over ij of rho(N_ij)
+    rate_bound: float  # sqrt(1 - 2 alpha)
+    equality_residual: float  # max_i |X T + S C_i T| / (|X| T)
+    pairs: int
+    synthesis: str
+    solver: str
+    solver_margin: float
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def vertex_matrices(mm: Multimodel, g: ObserverGains) -> list[list[np.ndarray]]:
+    """N_ij = (I + E C-bar_i) A-bar - K-bar C-bar_j: i weighs mu(nu_k), j weighs mu(nu_{k-1})."""
+    eye = np.eye(mm.n + 1)
+    return [[(eye + np.outer(g.Ebar, Ci)) @ mm.Abar - np.outer(g.Kbar, Cj) for Cj in mm.Cbar] for Ci in mm.Cbar]
+
+
+def certify(mm: Multimodel, g: ObserverGains) -> Certificate:
+    """Check Theorem 1 for the gains ``g``; raise :class:`DesignError` if any check fails."""
+    X, a = g.X, g.alpha
+    if not np.all(np.isfinite(X)) or not np.all(np.isfinite(g.Kbar)):
+        raise DesignError("the observer solution has non-finite entries; the LMI solve failed")
+    if np.max(np.abs(X - X.T)) > 1e-12 * np.max(np.abs(X)):
+        raise DesignError("X-bar is not symmetric")
+    lam_X = np.linalg.eigvalsh(X)
+    if lam_X[0] <= REL_TOL * lam_X[-1]:
+        raise DesignError(f"X-bar is not positive definite (lambda_min = {lam_X[0]:.3g})")
+    Tb = mm.Tbar
+    eq = max(float(np.max(np.abs(X @ Tb + g.S * float(Ci @ Tb)))) for Ci in mm.Cbar) / (lam_X[-1] * mm.T)
+    lmi_min, lmi_rel, dec_min, rho_max = np.inf, np.inf, np.inf, 0.0
+    for row in vertex_matrices(mm, g):
+        for N in row:
+            M = X @ N
+            Z = np.block([[(1 - 2 * a) * X, M.T], [M, X]])
+            lam = np.linalg.eigvalsh(0.5 * (Z + Z.T))
+            lmi_min = min(lmi_min, float(lam[0]))
+            lmi_rel = min(lmi_rel, float(lam[0] / lam[-1]))
+            D = (1 - 2 * a) * X - N.T @ X @ N
+            dec_min = min(dec_min, float(np.linalg.eigvalsh(0.5 * (D + D.T))[0]))
+            rho_max = max(rho_max, float(np.max(np.abs(np.linalg.eigvals(N)))))
+    cert = Certificate(a, float(lam_X[0]), float(lam_X[-1] / lam_X[0]), lmi_min, lmi_rel, dec_min, rho_max,
+                       float(np.sqrt(1 - 2 * a)), eq, mm.Nm ** 2, g.synthesis, g.solver, g.margin)
+    problems = []
+    if eq > 1e-9:
+        problems.append(f"equality constraints (24) violated by {eq:.3g}")
+    if lmi_rel <= REL_TOL:
+        problems.append(f"an LMI block of (23) is not positive definite (relative lambda_min {lmi_rel:.3g})")
+    if dec_min <= 0:
+        problems.append(f"the Lyapunov decrease fails (lambda_min {dec_min:.3g})")
+    if rho_max >= cert.rate_bound:
+        problems.append(f"a vertex error matrix has spectral radius {rho_max:.6g} >= sqrt(1-2 alpha)")
+    if problems:
+        raise DesignError("the observer certificate fails after the solve: " + "; ".join(problems)
+                          + f". Lower observer.decay_rate (now {a:g}) or use 'max'")
+    return cert

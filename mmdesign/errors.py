@@ -1,0 +1,66 @@
+"""Error types of the pipeline, each with the exit status the CLI gives it.
+
+Exit statuses (the CLI contract): 0 ok, 1 a bug, 2 invalid spec or arguments,
+3 design infeasible or uncertified, 4 verification failed.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Problem:
+    """One problem in a spec, located at a YAML line and column (1-based)."""
+
+    path: str
+    message: str
+    expected: str
+    line: int = 0
+    col: int = 0
+
+    def format(self, file: str) -> str:
+        """``FILE:LINE:COL: <field path>: <what is wrong>, expected <what>``."""
+        where = f"{file}:{self.line}:{self.col}"
+        field = self.path or "<top level>"
+        return f"{where}: {field}: {self.message}, expected {self.expected}"
+
+
+class MmdesignError(Exception):
+    """Base class of the errors that the CLI reports without a traceback."""
+
+    exit_status = 1
+
+
+class SpecError(MmdesignError):
+    """An invalid spec or argument: one or more located problems."""
+
+    exit_status = 2
+
+    def __init__(self, file: str, problems: list[Problem]) -> None:
+        self.file = file
+        self.problems = list(problems)
+        super().__init__("\n".join(p.format(file) for p in self.problems))
+
+
+class UsageError(MmdesignError):
+    """A bad command-line argument."""
+
+    exit_status = 2
+
+
+class DesignError(MmdesignError):
+    """The design is infeasible or could not be certified; says what to change."""
+
+    exit_status = 3
+
+
+class VerifyError(MmdesignError):
+    """The generated C does not match the Python reference."""
+
+    exit_status = 4
+
+
+class BuildError(MmdesignError):
+    """The generated C did not compile (a bug of the generator: exit status 1)."""
+
+    exit_status = 1
