@@ -102,21 +102,18 @@ def activation_function(mm: Multimodel) -> ca.Function:
 
 
 def plant_functions(mm: Multimodel) -> tuple[ca.Function, ca.Function]:
-    """The multimodel as a plant, eq. (7): (output, update) CasADi functions.
+    """The multimodel as a plant, eq. (7) without the fault: (output, update) CasADi functions.
 
-    ``output(x, u_prev, f, noise) -> (y_true, y_meas)`` with y_true = sum mu_i(u(k-1)) C_i x_i
-    and y_meas = y_true + F f + noise; ``update(x, u) -> x_next = A_cf x + B_cf u``.
+    ``output(x, u_prev) -> y_true = sum_i mu_i(u(k-1)) C_i x_i(k)``;
+    ``update(x, u) -> x_next = A_cf x + B_cf u``. The closed loop adds F f(k) and the noise.
     """
-    n = mm.n
-    x = ca.SX.sym("x", n)
-    u_prev, u, f, noise = (ca.SX.sym(s) for s in ("u_prev", "u", "f", "noise"))
+    x = ca.SX.sym("x", mm.n)
+    u_prev, u = ca.SX.sym("u_prev"), ca.SX.sym("u")
     mu = activations(u_prev, mm.centers, mm.sigma)
     y_true = 0
     for i, c in enumerate(mm.Ccf):
         y_true = y_true + mu[i] * ca.dot(ca.DM(c), x)
-    y_meas = y_true + mm.F * f + noise
-    output = ca.Function("plant_output", [x, u_prev, f, noise], [y_true, y_meas],
-                         ["x", "u_prev", "f", "noise"], ["y_true", "y_meas"])
+    output = ca.Function("plant_output", [x, u_prev], [y_true], ["x", "u_prev"], ["y_true"])
     update = ca.Function("plant_update", [x, u], [ca.mtimes(ca.DM(mm.Acf), x) + ca.DM(mm.Bcf) * u],
                          ["x", "u"], ["x_next"])
     return output, update

@@ -9,9 +9,22 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+import re
+
 import yaml
 
 Path = tuple[Any, ...]
+
+
+class _Loader(yaml.SafeLoader):
+    """The safe loader, reading ``1e-6`` as a float too (YAML 1.1 wants ``1.0e-6``)."""
+
+
+_Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
+    list("-+0123456789"),
+)
 
 
 @dataclass
@@ -40,7 +53,7 @@ class YamlSyntaxError(ValueError):
 
 def load_located(text: str) -> Located:
     """Parse one YAML document with the safe loader, recording node positions."""
-    loader = yaml.SafeLoader(text)
+    loader = _Loader(text)
     try:
         node = loader.get_single_node()
         out = Located(data=None)
@@ -57,7 +70,7 @@ def load_located(text: str) -> Located:
         loader.dispose()
 
 
-def _build(loader: yaml.SafeLoader, node: yaml.Node, path: Path, out: Located) -> Any:
+def _build(loader: _Loader, node: yaml.Node, path: Path, out: Located) -> Any:
     out.marks[path] = (node.start_mark.line + 1, node.start_mark.column + 1)
     if isinstance(node, yaml.MappingNode):
         result: dict[Any, Any] = {}

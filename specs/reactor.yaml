@@ -26,8 +26,9 @@ activation:
 fault: {F: 1.0}
 observer: {decay_rate: 0.009}     # below the certified bound (1 - 0.9906^2)/2 = 0.00934
 controller:
-  Q: [{state: 1.0, integral: 1.0e-5}, {state: 1.0, integral: 1.0e-5}, {state: 1.0, integral: 1.0e-5}]
-  R: 1.0e-3
+  # LQ weights: K^-2 on the states, (K s)^-2 on the integral state
+  Q: [{state: 0.01, integral: 1.0e-6}, {state: 0.01, integral: 1.0e-6}, {state: 0.01, integral: 1.0e-6}]
+  R: 0.1                   # W^-2: gentle enough that the activation path u(k-1) -> y(k) stays stable
   u_min: 0.0                # W
   u_max: 250.0              # W
   u_initial: 0.0

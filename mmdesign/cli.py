@@ -1,0 +1,167 @@
+"""Command line: a thin shell over the pipeline stages.
+
+Exit status: 0 ok; 1 a bug; 2 invalid spec or arguments; 3 design infeasible or
+uncertified; 4 verification failed.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from .errors import MmdesignError, UsageError
+
+
+def _spec(path: str):
+    from .spec import load_spec
+
+    return load_spec(path)
+
+
+def _design(spec):
+    from .design import design
+
+    return design(spec)
+
+
+def _out_dir(args: argparse.Namespace, spec) -> Path:
+    return Path(args.out) if args.out else Path("generated") / spec.name
+
+
+def cmd_check(args: argparse.Namespace) -> int:
+    spec = _spec(args.spec)
+    print(f"{args.spec}: ok ({spec.name}: Nm = {spec.Nm}, orders {list(spec.orders)}, "
+          f"{len(spec.scenarios)} scenario(s))")
+    return 0
+
+
+def cmd_design(args: argparse.Namespace) -> int:
+    from .design.artifact import design_json, summary
+    from .outputs import atomic_file
+
+    spec = _spec(args.spec)
+    d = _design(spec)
+    target = _out_dir(args, spec) / "design.json"
+    with atomic_file(target) as tmp:
+        tmp.write_text(design_json(d))
+    print(summary(d))
+    print(f"wrote {target}")
+    return 0
+
+
+def _scenario(spec, name: str | None):
+    if not spec.scenarios:
+        raise UsageError(f"{spec.source}: the spec has no scenarios; add one under 'scenarios'")
+    if name is None:
+        return spec.scenarios[0]
+    try:
+        return spec.scenario(name)
+    except KeyError:
+        names = ", ".join(s.name for s in spec.scenarios)
+        raise UsageError(f"--scenario: no scenario '{name}' in {spec.source}, expected one of {names}") from None
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    from .outputs import atomic_file
+    from .plots import plot_run
+    from .reference import simulate
+
+    spec = _spec(args.spec)
+    scenario = _scenario(spec, args.scenario)
+    d = _design(spec)
+    run = _runner(args.backend, d)
+    main = run(scenario, not args.no_ftc)
+    with atomic_file(Path(args.out)) as tmp:
+        main.write_csv(tmp)
+    print(f"wrote {args.out} ({scenario.steps} samples, backend {args.backend}, "
+          f"{'without' if args.no_ftc else 'with'} fault compensation)")
+    if args.plot:
+        other = run(scenario, args.no_ftc)
+        ftc, nominal = (other, main) if args.no_ftc else (main, other)
+        with atomic_file(Path(args.plot)) as tmp:
+            plot_run(ftc, nominal, tmp.with_suffix(".png"), f"{spec.name}: {scenario.name}", d.mm.n)
+            tmp.with_suffix(".png").replace(tmp)
+        print(f"wrote {args.plot}")
+    del simulate
+    return 0
+
+
+def _runner(backend: str, d):
+    from .reference import simulate
+
+    if backend == "python":
+        return lambda sc, ftc: simulate(d, sc, ftc=ftc)
+    from .build import compiled_controller
+    from .reference import simulate_with
+
+    lib = compiled_controller(d)
+    return lambda sc, ftc: simulate_with(lib, d, sc, ftc=ftc)
+
+
+def cmd_generate(args: argparse.Namespace) -> int:
+    from .generate import generate
+
+    spec = _spec(args.spec)
+    out = _out_dir(args, spec)
+    report = generate(spec, out, verify=not args.no_verify)
+    print(report)
+    return 0
+
+
+def cmd_verify(args: argparse.Namespace) -> int:
+    from .verify import verify_spec
+
+    spec = _spec(args.spec)
+    report = verify_spec(_design(spec))
+    print(report.text())
+    return 0 if report.ok else 4
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from . import __version__
+
+    p = argparse.ArgumentParser(prog="mmdesign", description=__doc__.splitlines()[0])
+    p.add_argument("--version", action="version", version=f"mmdesign {__version__}")
+    sub = p.add_subparsers(dest="command", required=True)
+    c = sub.add_parser("check", help="validate a spec")
+    c.add_argument("spec")
+    c.set_defaults(func=cmd_check)
+    c = sub.add_parser("design", help="design and certify; write DIR/design.json")
+    c.add_argument("spec")
+    c.add_argument("--out", metavar="DIR", help="output folder (default generated/<name>/)")
+    c.set_defaults(func=cmd_design)
+    c = sub.add_parser("simulate", help="closed-loop run of one scenario to CSV (and PNG)")
+    c.add_argument("spec")
+    c.add_argument("--scenario", metavar="NAME", help="scenario name (default: the first)")
+    c.add_argument("--no-ftc", action="store_true", help="nominal bank (4)-(6), no fault compensation")
+    c.add_argument("--out", metavar="FILE.csv", required=True)
+    c.add_argument("--plot", metavar="FILE.png")
+    c.add_argument("--backend", choices=("python", "c"), default="python",
+                   help="controller that runs: the Python reference or the generated C")
+    c.set_defaults(func=cmd_simulate)
+    c = sub.add_parser("generate", help="design, render, compile and verify C into DIR")
+    c.add_argument("spec")
+    c.add_argument("--out", metavar="DIR", help="output folder (default generated/<name>/)")
+    c.add_argument("--no-verify", action="store_true", help="skip the closed-loop verification")
+    c.set_defaults(func=cmd_generate)
+    c = sub.add_parser("verify", help="C against the Python reference on every scenario (exit 4 on mismatch)")
+    c.add_argument("spec")
+    c.set_defaults(func=cmd_verify)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args))
+    except MmdesignError as exc:
+        print(f"mmdesign: {exc}" if not hasattr(exc, "problems") else str(exc), file=sys.stderr)
+        return exc.exit_status
+    except KeyboardInterrupt:
+        print("mmdesign: interrupted; earlier outputs are unchanged", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

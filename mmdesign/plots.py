@@ -1,0 +1,51 @@
+"""Plots of a closed-loop run, as in the paper's figures (output, control, fault, states, switching)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from .reference import Trajectory  # noqa: E402
+
+
+def plot_run(ftc: Trajectory, nominal: Trajectory | None, path: Path, title: str, n_states: int) -> None:
+    """Write a PNG: outputs with and without compensation, control, fault and estimate,
+    every partial-model state with its estimate and error, and the active controller."""
+    k = np.arange(ftc.steps)
+    rows = 4 + n_states
+    fig, ax = plt.subplots(rows, 1, figsize=(9, 2.0 * rows), sharex=True)
+    ax[0].plot(k, ftc.y_ref, "k--", lw=1, label="reference $y_c$")
+    ax[0].plot(k, ftc.y_true, lw=1.2, label="true output, with FTC")
+    if nominal is not None:
+        ax[0].plot(k, nominal.y_true, lw=1, label="true output, without FTC")
+    ax[0].plot(k, ftc.y_meas, lw=0.6, alpha=0.6, label="measured output, with FTC")
+    ax[0].set_ylabel("output")
+    ax[0].legend(fontsize=7, loc="best")
+    ax[1].step(k, ftc.u, where="post", lw=1, label="u, with FTC")
+    if nominal is not None:
+        ax[1].step(k, nominal.u, where="post", lw=0.8, label="u, without FTC")
+    ax[1].set_ylabel("control")
+    ax[1].legend(fontsize=7)
+    ax[2].plot(k, ftc.f, "k", lw=1, label="fault $f$")
+    ax[2].plot(k, ftc.f_hat, "--", lw=1, label=r"estimate $\hat f$")
+    ax[2].plot(k, ftc.f - ftc.f_hat, lw=0.8, label="error")
+    ax[2].set_ylabel("sensor fault")
+    ax[2].legend(fontsize=7)
+    for j in range(n_states):
+        a = ax[3 + j]
+        a.plot(k, ftc.x[:, j], lw=1, label=f"$x_{{{j}}}$")
+        a.plot(k, ftc.xhat[:, j], "--", lw=1, label="estimate")
+        a.plot(k, ftc.x[:, j] - ftc.xhat[:, j], lw=0.8, label="error")
+        a.set_ylabel(f"state {j}")
+        a.legend(fontsize=6, loc="upper right")
+    ax[-1].step(k, ftc.active, where="post")
+    ax[-1].set_ylabel("active")
+    ax[-1].set_xlabel("sample k")
+    ax[0].set_title(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=80)
+    plt.close(fig)

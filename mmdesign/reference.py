@@ -1,0 +1,298 @@
+"""Stage 4: certified design -> the Python reference closed loop (CasADi functions).
+
+:func:`controller_step` is the symbolic controller that the generated C must
+reproduce sample by sample. One call is one sample k (docs/method.md, "timing"):
+
+1. x-hat(k) = z(k) - E-bar y(k) ........................................ eq. (14)
+2. y~(k) = y(k) - F f-hat(k) (compensation on) or y(k) (off) ........... eqs. (47)-(49)
+3. e(k) = e(k-1) + T (y_c(k) - y~(k)), shared by the bank ............ eqs. (4), (48)
+4. u_i(k) = -k_xi x-hat_i(k) - k_ei e(k) for every controller i ....... eqs. (6), (46)
+5. active(k) = argmin_i J_i(k-1); u(k) = sat(u_active(k)); the increment of
+   step 3 is skipped when the active law without it is already beyond a limit
+   and the increment pushes it further (conditional integration, anti-windup)
+6. e_pi(k) = y~(k) - y-hat_ci(k) with the fictitious reference (51); J_i(k) by (50)
+7. mu(nu_k) = mu(u(k)); z(k+1) = N(k+1) z(k) + G(k+1) u(k) + L(k+1) y(k) ..... eq. (25)
+
+A non-finite y(k) or y_c(k) leaves the state unchanged and holds u(k) = u(k-1).
+"""
+from __future__ import annotations
+
+import csv
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Protocol
+
+import casadi as ca
+import numpy as np
+
+from .design import Design
+from .model import activations, plant_functions
+from .spec import Scenario
+
+STATUS_INPUT_INVALID = 1  # y_meas or y_ref not finite: u held, observer not updated
+STATUS_SATURATED = 2  # the selected law was clipped to [u_min, u_max]
+STATUS_INTEGRATOR_HELD = 4  # anti-windup held the integrator this sample
+
+
+@dataclass(frozen=True)
+class StateLayout:
+    """Where each piece of the controller state sits in the flat state vector."""
+
+    n: int
+    Nm: int
+
+    @property
+    def z(self) -> slice:
+        return slice(0, self.n + 1)
+
+    @property
+    def e(self) -> int:
+        return self.n + 1
+
+    @property
+    def u_prev(self) -> int:
+        return self.n + 2
+
+    @property
+    def f_hat(self) -> int:
+        return self.n + 3
+
+    @property
+    def active(self) -> int:
+        return self.n + 4
+
+    @property
+    def S(self) -> slice:
+        return slice(self.n + 5, self.n + 5 + self.Nm)
+
+    @property
+    def J(self) -> slice:
+        return slice(self.n + 5 + self.Nm, self.n + 5 + 2 * self.Nm)
+
+    @property
+    def size(self) -> int:
+        return self.n + 5 + 2 * self.Nm
+
+
+def initial_state(d: Design) -> np.ndarray:
+    """State at k = 0: z(0) = 0, e(-1) = 0, u(-1) = u_initial, J(-1) = 0."""
+    lay = StateLayout(d.mm.n, d.mm.Nm)
+    s = np.zeros(lay.size)
+    s[lay.u_prev] = d.spec.controller.u_initial
+    return s
+
+
+def controller_step(d: Design) -> ca.Function:
+    """The controller of one sample k as a CasADi SX function (see the module docstring).
+
+    ``step(s, y_meas, y_ref, ftc) -> (s_next, u, f_hat, active, status, xhat, u_i, J)``;
+    ``ftc`` is 1 for the fault-compensating laws, 0 for the nominal bank (--no-ftc).
+    """
+    mm, ctrl, sup = d.mm, d.spec.controller, d.spec.supervisor
+    n, Nm, T, F = mm.n, mm.Nm, mm.T, mm.F
+    lay = StateLayout(n, Nm)
+    s = ca.SX.sym("s", lay.size)
+    y, yc, ftc = ca.SX.sym("y_meas"), ca.SX.sym("y_ref"), ca.SX.sym("ftc")
+    z, e_prev, u_prev = s[lay.z], s[lay.e], s[lay.u_prev]
+    J_prev = s[lay.J]
+    E = ca.DM(d.observer.Ebar)
+    Kbar = ca.DM(d.observer.Kbar)
+
+    xhat = z - E * y  # eq. (14)
+    f_hat = xhat[n]
+    y_tilde = y - ftc * F * f_hat  # fault-corrected output, eqs. (47)-(49)
+    delta_e = T * (yc - y_tilde)
+    e_new = e_prev + delta_e  # eqs. (4), (48)
+    u_i = [-ca.dot(ca.DM(g.k_x), xhat[blk]) - g.k_e * e_new for g, blk in zip(d.bank, mm.blocks)]  # (46)
+
+    best, idx, u_sel, ke_sel = J_prev[0], ca.SX(0), u_i[0], ca.SX(d.bank[0].k_e)
+    for i in range(1, Nm):  # argmin of J(k-1), the first minimum on ties
+        c = J_prev[i] < best
+        best = ca.if_else(c, J_prev[i], best)
+        idx = ca.if_else(c, i, idx)
+        u_sel = ca.if_else(c, u_i[i], u_sel)
+        ke_sel = ca.if_else(c, d.bank[i].k_e, ke_sel)
+    u_sel_held = u_sel + ke_sel * delta_e  # the same law with e(k) = e(k-1)
+    # conditional integration: skip the increment when the law without it is already beyond a
+    # limit and the increment pushes it further
+    windup = ca.logic_or(ca.logic_and(u_sel_held > ctrl.u_max, u_sel > u_sel_held),
+                         ca.logic_and(u_sel_held < ctrl.u_min, u_sel < u_sel_held))
+    e = ca.if_else(windup, e_prev, e_new)
+    u_law = [ca.if_else(windup, ui + g.k_e * delta_e, ui) for ui, g in zip(u_i, d.bank)]
+    u_unsat = ca.if_else(windup, u_sel_held, u_sel)
+    u = ca.fmin(ca.fmax(u_unsat, ctrl.u_min), ctrl.u_max)
+    saturated = ca.logic_or(u_unsat > ctrl.u_max, u_unsat < ctrl.u_min)
+
+    # eq. (51): y-hat_ci is the reference for which law i gives the applied u; e_pi = y~ - y-hat_ci
+    e_p = [(u - ul) / (g.k_e * T) + y_tilde - yc for ul, g in zip(u_law, d.bank)]
+    decay = float(np.exp(-sup.delta))
+    S_new = ca.vertcat(*[decay * s[lay.S][i] + e_p[i] * e_p[i] for i in range(Nm)])
+    J_new = ca.vertcat(*[sup.zeta * e_p[i] * e_p[i] + sup.beta * S_new[i] for i in range(Nm)])  # eq. (50)
+
+    # eq. (25): gains of sample k+1 from mu(nu_k) = mu(u(k)) and mu(nu_{k-1}) = mu(u(k-1))
+    mu_now = activations(u, mm.centers, mm.sigma)
+    mu_prev = activations(u_prev, mm.centers, mm.sigma)
+    C_next = sum((mu_now[i] * ca.DM(mm.Cbar[i]).T for i in range(Nm)), ca.SX.zeros(1, n + 1))  # (28)
+    C_now = sum((mu_prev[i] * ca.DM(mm.Cbar[i]).T for i in range(Nm)), ca.SX.zeros(1, n + 1))  # (10)
+    P = ca.DM.eye(n + 1) + ca.mtimes(E, C_next)  # eq. (17)
+    N = ca.mtimes(P, ca.DM(mm.Abar)) - ca.mtimes(Kbar, C_now)
+    G = ca.mtimes(P, ca.DM(mm.Bbar))
+    L = Kbar - ca.mtimes(N, E)
+    z_next = ca.mtimes(N, z) + G * u + L * y  # eq. (14)
+
+    s_next = ca.vertcat(z_next, e, u, f_hat, idx, S_new, J_new)
+    status = saturated * STATUS_SATURATED + windup * STATUS_INTEGRATOR_HELD
+
+    valid = ca.logic_and(ca.fabs(y) < ca.inf, ca.fabs(yc) < ca.inf)
+    held = lambda a, b: ca.if_else(valid, a, b)  # noqa: E731
+    outs = [held(s_next, s), held(u, u_prev), held(f_hat, s[lay.f_hat]), held(idx, s[lay.active]),
+            held(status, STATUS_INPUT_INVALID), held(xhat, z), held(ca.vertcat(*u_law), ca.SX.zeros(Nm)),
+            held(J_new, J_prev)]
+    return ca.Function("controller_step", [s, y, yc, ftc], outs,
+                       ["s", "y_meas", "y_ref", "ftc"], ["s_next", "u", "f_hat", "active", "status", "xhat",
+                                                         "u_i", "J"])
+
+
+class Plant(Protocol):
+    """A plant for the closed loop: output y_true(x(k), u(k-1)) and update x(k+1) = f(x(k), u(k))."""
+
+    n_states: int
+
+    def initial_state(self, scenario: Scenario) -> np.ndarray: ...
+    def output(self) -> ca.Function: ...
+    def update(self) -> ca.Function: ...
+
+
+@dataclass(frozen=True)
+class MultimodelPlant:
+    """The design's own multimodel (7) as the plant."""
+
+    d: Design
+
+    @property
+    def n_states(self) -> int:
+        return self.d.mm.n
+
+    def initial_state(self, scenario: Scenario) -> np.ndarray:
+        if scenario.x0 is None:
+            return np.zeros(self.n_states)
+        return np.concatenate(scenario.x0)
+
+    def output(self) -> ca.Function:
+        return plant_functions(self.d.mm)[0]
+
+    def update(self) -> ca.Function:
+        return plant_functions(self.d.mm)[1]
+
+
+@dataclass
+class Trajectory:
+    """One closed-loop run, one row per sample k."""
+
+    y_ref: np.ndarray
+    y_meas: np.ndarray
+    y_true: np.ndarray
+    u: np.ndarray
+    f: np.ndarray
+    f_hat: np.ndarray
+    active: np.ndarray
+    status: np.ndarray
+    xhat: np.ndarray  # (steps, n+1): estimated states and fault
+    x: np.ndarray  # (steps, n_plant): plant states
+    J: np.ndarray  # (steps, Nm)
+    u_i: np.ndarray  # (steps, Nm)
+    meta: dict = field(default_factory=dict)
+
+    @property
+    def steps(self) -> int:
+        return len(self.u)
+
+    def columns(self) -> dict[str, np.ndarray]:
+        cols = {"k": np.arange(self.steps), "y_ref": self.y_ref, "y_meas": self.y_meas, "y_true": self.y_true,
+                "u": self.u, "f": self.f, "f_hat": self.f_hat, "active": self.active, "status": self.status}
+        cols.update({f"xhat_{j}": self.xhat[:, j] for j in range(self.xhat.shape[1])})
+        cols.update({f"x_{j}": self.x[:, j] for j in range(self.x.shape[1])})
+        cols.update({f"J_{i}": self.J[:, i] for i in range(self.J.shape[1])})
+        cols.update({f"u_{i}": self.u_i[:, i] for i in range(self.u_i.shape[1])})
+        return cols
+
+    def write_csv(self, path: Path) -> None:
+        cols = self.columns()
+        ints = {"k", "active", "status"}
+        with open(path, "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(cols)
+            for r in range(self.steps):
+                w.writerow([int(v[r]) if name in ints else repr(float(v[r])) for name, v in cols.items()])
+
+
+def scenario_signals(scenario: Scenario) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(y_ref, f, noise) sequences of a scenario, k = 0..steps-1."""
+    return scenario.reference_signal(), scenario.fault_signal(), scenario.noise_signal()
+
+
+def closed_loop_step(d: Design, plant: Plant) -> ca.Function:
+    """One sample of plant + controller: ``(w, y_ref, f, noise, ftc) -> (w_next, row)``.
+
+    w = [plant x, plant u(k-1), controller state]; row = the recorded signals of sample k.
+    """
+    ctrl = controller_step(d)
+    nx, ns = plant.n_states, StateLayout(d.mm.n, d.mm.Nm).size
+    w = ca.SX.sym("w", nx + 1 + ns)
+    y_ref, f, noise, ftc = (ca.SX.sym(v) for v in ("y_ref", "f", "noise", "ftc"))
+    x, u_prev, s = w[:nx], w[nx], w[nx + 1:]
+    y_true = plant.output()(x, u_prev)
+    y_meas = y_true + d.mm.F * f + noise  # eq. (7): additive sensor fault
+    s_next, u, f_hat, active, status, xhat, u_i, J = ctrl(s, y_meas, y_ref, ftc)
+    x_next = plant.update()(x, u)
+    row = ca.vertcat(y_ref, y_meas, y_true, u, f, f_hat, active, status, xhat, x, J, u_i)
+    return ca.Function("closed_loop_step", [w, y_ref, f, noise, ftc], [ca.vertcat(x_next, u, s_next), row])
+
+
+def _trajectory(rows: np.ndarray, n1: int, nx: int, Nm: int, meta: dict) -> Trajectory:
+    c = iter(range(rows.shape[0]))
+    take = lambda k: rows[[next(c) for _ in range(k)], :].T  # noqa: E731
+    y_ref, y_meas, y_true, u, f, f_hat, active, status = (take(1)[:, 0] for _ in range(8))
+    xhat, x, J, u_i = take(n1), take(nx), take(Nm), take(Nm)
+    return Trajectory(y_ref, y_meas, y_true, u, f, f_hat, active.astype(int), status.astype(int),
+                      xhat, x, J, u_i, meta)
+
+
+def simulate(d: Design, scenario: Scenario, ftc: bool = True, plant: Plant | None = None) -> Trajectory:
+    """Python reference run of a scenario: the closed-loop step mapped over all samples (mapaccum)."""
+    plant = plant or MultimodelPlant(d)
+    y_ref, f, noise = scenario_signals(scenario)
+    step = closed_loop_step(d, plant)
+    sim = step.mapaccum("closed_loop", scenario.steps)
+    w0 = np.concatenate([plant.initial_state(scenario), [d.spec.controller.u_initial], initial_state(d)])
+    _, rows = sim(w0, y_ref[None, :], f[None, :], noise[None, :], 1.0 if ftc else 0.0)
+    return _trajectory(np.array(rows), d.mm.n + 1, plant.n_states, d.mm.Nm,
+                       {"backend": "python", "scenario": scenario.name, "ftc": ftc})
+
+
+class StepController(Protocol):
+    """A controller driven one sample at a time (the C library through ctypes)."""
+
+    def reset(self, ftc: bool) -> None: ...
+    def step(self, y_meas: float, y_ref: float) -> tuple[float, float, int, int, np.ndarray, np.ndarray, np.ndarray]: ...
+
+
+def simulate_with(controller: StepController, d: Design, scenario: Scenario, ftc: bool = True,
+                  plant: Plant | None = None, backend: str = "c") -> Trajectory:
+    """Closed loop with an external controller against the same plant and signals as :func:`simulate`."""
+    plant = plant or MultimodelPlant(d)
+    y_ref, f, noise = scenario_signals(scenario)
+    out_f, upd_f = plant.output(), plant.update()
+    x = plant.initial_state(scenario)
+    u_prev = d.spec.controller.u_initial
+    controller.reset(ftc)
+    rows = []
+    for k in range(scenario.steps):
+        y_true = float(out_f(x, u_prev))
+        y_meas = y_true + d.mm.F * f[k] + noise[k]
+        u, f_hat, active, status, xhat, u_i, J = controller.step(y_meas, y_ref[k])
+        rows.append(np.concatenate([[y_ref[k], y_meas, y_true, u, f[k], f_hat, active, status], xhat, x, J, u_i]))
+        x = np.array(upd_f(x, u)).ravel()
+        u_prev = u
+    return _trajectory(np.array(rows).T, d.mm.n + 1, plant.n_states, d.mm.Nm,
+                       {"backend": backend, "scenario": scenario.name, "ftc": ftc})
