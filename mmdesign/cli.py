@@ -99,7 +99,7 @@ def _runner(backend: str, d):
 
 
 def cmd_generate(args: argparse.Namespace) -> int:
-    from .generate import generate
+    from .pipeline import generate
 
     spec = _spec(args.spec)
     out = _out_dir(args, spec)

@@ -1,0 +1,135 @@
+"""Stage 6: C sources -> a compiled host library, loaded with ctypes.
+
+The library is built with the strict flags of the C contract plus ``-fPIC -shared``.
+A small ABI probe, compiled beside it (not part of the generated library), reports
+``sizeof`` and field offsets so that the ctypes layout is checked, not assumed.
+"""
+from __future__ import annotations
+
+import ctypes
+import os
+import shutil
+import subprocess
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .design import Design
+from .errors import BuildError
+
+STRICT_FLAGS = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Wpedantic", "-Wconversion", "-Wshadow", "-Werror"]
+FLOAT_FLAGS = ["-Wdouble-promotion"]
+
+_ABI_PROBE = """
+#include <stddef.h>
+#include "{name}.h"
+size_t mmd_abi(int what);
+size_t mmd_abi(int what)
+{{
+    switch (what) {{
+    case 0: return sizeof({name}_state_t);
+    case 1: return sizeof({name}_out_t);
+    case 2: return offsetof({name}_out_t, u);
+    case 3: return offsetof({name}_out_t, f_hat);
+    case 4: return offsetof({name}_out_t, active);
+    case 5: return offsetof({name}_out_t, status);
+    case 6: return offsetof({name}_out_t, xhat);
+    case 7: return offsetof({name}_out_t, u_i);
+    case 8: return offsetof({name}_out_t, J);
+    default: return 0u;
+    }}
+}}
+"""
+
+
+def compiler() -> str:
+    cc = os.environ.get("CC", "gcc")
+    if shutil.which(cc) is None:
+        raise BuildError(f"no C compiler '{cc}' on PATH; install gcc or set CC")
+    return cc
+
+
+def compile_shared(sources: list[Path], include: Path, out: Path, extra: list[str] = ()) -> None:
+    """Compile ``sources`` into the shared library ``out`` with the strict flags."""
+    cmd = [compiler(), *STRICT_FLAGS, *extra, "-fPIC", "-shared", f"-I{include}", "-o", str(out),
+           *map(str, sources), "-lm"]
+    res = subprocess.run(cmd, capture_output=True, text=True)
+    if res.returncode != 0:
+        raise BuildError("the generated C did not compile (a bug of mmdesign):\n" + " ".join(cmd) + "\n"
+                         + res.stderr)
+
+
+class _Lib:
+    """ctypes view of one compiled controller library."""
+
+    def __init__(self, path: Path, name: str, nx: int, nm: int, real: type) -> None:
+        self.dll = ctypes.CDLL(str(path))
+        self.nx, self.nm, self.real = nx, nm, real
+        abi = self.dll.mmd_abi
+        abi.restype, abi.argtypes = ctypes.c_size_t, [ctypes.c_int]
+
+        class Out(ctypes.Structure):
+            _fields_ = [("u", real), ("f_hat", real), ("active", ctypes.c_int), ("status", ctypes.c_uint),
+                        ("xhat", real * nx), ("u_i", real * nm), ("J", real * nm)]
+
+        self.Out = Out
+        expected = [ctypes.sizeof(Out)] + [getattr(Out, f).offset for f in
+                                           ("u", "f_hat", "active", "status", "xhat", "u_i", "J")]
+        got = [abi(1)] + [abi(i) for i in range(2, 9)]
+        if expected != got:
+            raise BuildError(f"ABI mismatch of {name}_out_t: ctypes {expected}, C {got}")
+        self.state = ctypes.create_string_buffer(abi(0))
+        self.init = getattr(self.dll, f"{name}_init")
+        self.init.argtypes, self.init.restype = [ctypes.c_void_p], None
+        self.set_comp = getattr(self.dll, f"{name}_set_compensation")
+        self.set_comp.argtypes, self.set_comp.restype = [ctypes.c_void_p, ctypes.c_int], None
+        self.step_fn = getattr(self.dll, f"{name}_step")
+        self.step_fn.argtypes = [ctypes.c_void_p, real, real, ctypes.POINTER(Out)]
+        self.step_fn.restype = None
+        self.out = Out()
+
+
+@dataclass
+class CompiledController:
+    """A compiled controller, driven one sample at a time (see reference.StepController)."""
+
+    lib: _Lib
+    folder: Path
+
+    def reset(self, ftc: bool = True) -> None:
+        self.lib.init(self.lib.state)
+        self.lib.set_comp(self.lib.state, 1 if ftc else 0)
+
+    def step(self, y_meas: float, y_ref: float):
+        L = self.lib
+        L.step_fn(L.state, y_meas, y_ref, ctypes.byref(L.out))
+        o = L.out
+        return (float(o.u), float(o.f_hat), int(o.active), int(o.status), np.array(o.xhat[:], dtype=float),
+                np.array(o.u_i[:], dtype=float), np.array(o.J[:], dtype=float))
+
+
+def build_library(sources: dict[str, str], d: Design, precision: str | None = None,
+                  folder: Path | None = None) -> CompiledController:
+    """Write ``sources`` to a folder, compile them with the ABI probe and load the library."""
+    name = d.spec.name
+    precision = precision or d.spec.precision
+    folder = Path(folder or tempfile.mkdtemp(prefix=f"mmdesign-{name}-"))
+    folder.mkdir(parents=True, exist_ok=True)
+    for fname, text in sources.items():
+        (folder / fname).write_text(text)
+    (folder / "abi_probe.c").write_text(_ABI_PROBE.format(name=name))
+    c_files = [folder / f for f in sources if f.endswith(".c")] + [folder / "abi_probe.c"]
+    lib_path = folder / f"lib{name}.so"
+    extra = FLOAT_FLAGS if precision == "float" else []
+    compile_shared(c_files, folder, lib_path, extra)
+    real = ctypes.c_float if precision == "float" else ctypes.c_double
+    return CompiledController(_Lib(lib_path, name, d.mm.n + 1, d.mm.Nm, real), folder)
+
+
+def compiled_controller(d: Design, precision: str | None = None) -> CompiledController:
+    """Render and compile the design's C library in a temporary folder."""
+    from .codegen import render
+
+    return build_library(render(d, precision), d, precision)

@@ -1,0 +1,100 @@
+"""Stage 5: certified design -> C sources, rendered from the Jinja2 templates in ``templates/``.
+
+All C text lives in the templates; this module only prepares their values. Numbers
+are printed so that they round-trip exactly: 17 significant digits for double,
+9 with an ``f`` suffix for float.
+"""
+from __future__ import annotations
+
+import importlib.resources
+import math
+
+import jinja2
+import numpy as np
+
+from . import __version__
+from .design import Design
+
+
+def c_literal(x: float, precision: str = "double") -> str:
+    """A C literal of ``x`` that reads back to the same double (or float)."""
+    x = float(x)
+    if not math.isfinite(x):
+        raise ValueError(f"non-finite constant {x} cannot be written to C")
+    if precision == "float":
+        text = f"{float(np.float32(x)):.9g}"
+    else:
+        text = f"{x:.17g}"
+    if "e" not in text and "." not in text and "n" not in text:
+        text += ".0"
+    return text + ("f" if precision == "float" else "")
+
+
+def _template_source(name: str) -> str:
+    return importlib.resources.files("mmdesign.templates").joinpath(name).read_text(encoding="utf-8")
+
+
+def environment(precision: str = "double") -> jinja2.Environment:
+    """The Jinja2 environment: StrictUndefined, trim_blocks, lstrip_blocks, the ``r`` literal filter."""
+    env = jinja2.Environment(
+        loader=jinja2.FunctionLoader(_template_source),
+        undefined=jinja2.StrictUndefined,
+        trim_blocks=True,
+        lstrip_blocks=True,
+        keep_trailing_newline=True,
+        autoescape=False,
+    )
+    env.filters["r"] = lambda x: c_literal(x, precision)
+    env.filters["c_double"] = lambda x: c_literal(x, "double")
+    return env
+
+
+def operation_count(d: Design) -> dict[str, int]:
+    """Structural work of one sample: multiply-adds on nonzeros and exponentials."""
+    madd = 0
+    for m, g in zip(d.spec.partial_models, d.bank):
+        nnz_A, nnz_C = int(np.count_nonzero(m.A)), int(np.count_nonzero(m.C))
+        madd += nnz_A + m.n + 2 * nnz_C + int(np.count_nonzero(g.k_x)) + 1  # A x + B u, C x, C w, k_x x + k_e e
+    madd += 2 * d.mm.Nm + (d.mm.n + 1)  # output blends and the K-bar correction
+    return {"madd": madd, "exp": 2 * d.mm.Nm}
+
+
+def context(d: Design, precision: str | None = None) -> dict:
+    """Template values of a design."""
+    spec, mm, g = d.spec, d.mm, d.observer
+    precision = precision or spec.precision
+    real = "float" if precision == "float" else "double"
+    suffix = "f" if real == "float" else ""
+    blocks = []
+    for i, (m, blk, lq) in enumerate(zip(spec.partial_models, mm.blocks, d.bank)):
+        blocks.append({"i": i, "n": m.n, "off": blk.start, "A": m.A.tolist(), "B": m.B.tolist(),
+                       "C": m.C.tolist(), "kx": lq.k_x.tolist()})
+    assert np.count_nonzero(g.Ebar[:-1]) == 0, "E-bar is -e_(n+1)/F by eq. (32)"
+    ctrl, sup = spec.controller, spec.supervisor
+    return {
+        "name": spec.name, "NAME": spec.name.upper(), "version": __version__, "sha256": spec.sha256,
+        "real": real, "exp": "exp" + suffix, "fmin": "fmin" + suffix, "fmax": "fmax" + suffix,
+        "Nm": mm.Nm, "n": mm.n, "orders": list(spec.orders), "blocks": blocks,
+        "ke": [b.k_e for b in d.bank], "keT": [b.k_e * mm.T for b in d.bank],
+        "centers": mm.centers.tolist(), "Kbar": g.Kbar.tolist(), "E_f": float(g.Ebar[-1]),
+        "F": mm.F, "T": mm.T, "sigma2": mm.sigma * mm.sigma,
+        "u_min": ctrl.u_min, "u_max": ctrl.u_max, "u_initial": ctrl.u_initial,
+        "decay": float(np.exp(-sup.delta)), "zeta": sup.zeta, "beta": sup.beta,
+        "compensation": spec.compensation != "off",
+        "T_text": f"{mm.T:g}", "alpha_text": f"{g.alpha:.6g}", "u_initial_text": f"{ctrl.u_initial:g}",
+        "ops": operation_count(d), "certificate": d.certificate.as_dict(),
+        "bank": [{"K": b.K.tolist(), "rho": b.spectral_radius} for b in d.bank],
+        "u_min_text": f"{ctrl.u_min:g}", "u_max_text": f"{ctrl.u_max:g}",
+    }
+
+
+def render(d: Design, precision: str | None = None) -> dict[str, str]:
+    """File name -> text of the generated library: ``<name>.h``, ``<name>.c`` and ``README.md``."""
+    env = environment(precision or d.spec.precision)
+    ctx = context(d, precision)
+    name = d.spec.name
+    return {
+        f"{name}.h": env.get_template("controller.h.j2").render(ctx),
+        f"{name}.c": env.get_template("controller.c.j2").render(ctx),
+        "README.md": env.get_template("README.md.j2").render(ctx),
+    }

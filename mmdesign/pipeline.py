@@ -1,0 +1,39 @@
+"""``mmdesign generate``: design -> render -> compile -> verify -> write, as one composition.
+
+Outputs are assembled in a temporary folder and swapped in for ``generated/<name>/``
+only when every stage has passed, so a failed or interrupted run leaves the
+previous folder as it was.
+"""
+from __future__ import annotations
+
+import tempfile
+from pathlib import Path
+
+from .build import build_library
+from .codegen import render
+from .design import design
+from .design.artifact import design_json
+from .errors import VerifyError
+from .outputs import atomic_dir
+from .spec import Spec
+from .verify import verify_design
+
+
+def generate(spec: Spec, out: Path, verify: bool = True) -> str:
+    """Generate ``out`` (``<name>.h``, ``<name>.c``, ``design.json``, ``README.md``); return a report."""
+    d = design(spec)
+    files = render(d)
+    files["design.json"] = design_json(d)
+    with tempfile.TemporaryDirectory(prefix="mmdesign-build-") as tmp:
+        lib = build_library({k: v for k, v in files.items() if k.endswith((".c", ".h"))}, d, folder=Path(tmp))
+        lines = [f"generated '{spec.name}': alpha = {d.observer.alpha:.6g}, {len(files)} files"]
+        if verify:
+            report = verify_design(d, lib)
+            lines.append(report.text())
+            if not report.ok:
+                raise VerifyError(report.text())
+    with atomic_dir(out) as folder:
+        for fname, text in sorted(files.items()):
+            (folder / fname).write_text(text)
+    lines.append(f"wrote {out}/: " + ", ".join(sorted(files)))
+    return "\n".join(lines)
