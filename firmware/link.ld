@@ -8,11 +8,15 @@
  *   0x20000000 .. 0x203FFFFF  ZBT SSRAM2/3, 4 MiB -> "RAM"
  *
  * RAM layout (low to high):
- *   .stack      16 KiB main stack, at the very bottom of RAM, so an overflow
- *               runs off the start of RAM (0x1FFFFFFF..) and faults instead
- *               of silently corrupting .data/.bss
+ *   .stack      16 KiB main stack, at the very bottom of RAM.  Below RAM,
+ *               QEMU maps a "reserved" region where writes are silently
+ *               ignored, so startup.c programs an MPU no-access region over
+ *               0x10000000..0x1FFFFFFF: a stack overflow then faults at once
+ *               (HardFault, exit status 97) instead of corrupting anything
  *   .data       initialised variables (copied from flash by Reset_Handler)
  *   .bss        zero-initialised variables (cleared by Reset_Handler)
+ *   .fault_stack 1 KiB stack the HardFault handler switches to, so faults
+ *               are reported even when the main stack is exhausted
  *   .libc_pool  fixed 64 KiB pool used only by newlib internals (stdio
  *               buffers, printf's floating-point conversion) through the
  *               bounded _sbrk in startup.c; the application itself has no
@@ -20,8 +24,8 @@
  *
  * Symbols exported to startup.c: __stack_top, __stack_bottom,
  * __data_load_start, __data_start, __data_end, __bss_start, __bss_end,
- * __libc_pool_start, __libc_pool_end, __ram_start, __ram_end (and `end`,
- * referenced by librdimon).
+ * __fault_stack_top, __libc_pool_start, __libc_pool_end, __ram_start,
+ * __ram_end (and `end`, referenced by librdimon).
  */
 
 ENTRY(Reset_Handler)
@@ -32,8 +36,9 @@ MEMORY
     RAM   (rwx) : ORIGIN = 0x20000000, LENGTH = 4M
 }
 
-__stack_size     = 16K;
-__libc_pool_size = 64K;
+__stack_size       = 16K;
+__fault_stack_size = 1K;
+__libc_pool_size   = 64K;
 
 __ram_start = ORIGIN(RAM);
 __ram_end   = ORIGIN(RAM) + LENGTH(RAM);
@@ -133,6 +138,13 @@ SECTIONS
         __bss_end = .;
     } > RAM
 
+    .fault_stack (NOLOAD) : ALIGN(8)
+    {
+        . = . + __fault_stack_size;
+        . = ALIGN(8);
+        __fault_stack_top = .;
+    } > RAM
+
     .libc_pool (NOLOAD) : ALIGN(8)
     {
         __libc_pool_start = .;
@@ -145,6 +157,7 @@ SECTIONS
 }
 
 ASSERT(g_pil_vector_table == ORIGIN(FLASH), "vector table must be at address 0")
+ASSERT(__stack_bottom == ORIGIN(RAM), "stack must start at the bottom of RAM (MPU guard below it)")
 ASSERT((__stack_top - __stack_bottom) >= 16K, "stack smaller than 16 KiB")
 ASSERT((__data_start % 4) == 0 && (__data_end % 4) == 0, ".data not word aligned")
 ASSERT((__bss_start % 4) == 0 && (__bss_end % 4) == 0, ".bss not word aligned")

@@ -1,0 +1,1 @@
+"""Tests, one module per pipeline stage."""

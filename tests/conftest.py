@@ -1,0 +1,43 @@
+"""Shared fixtures: the shipped specs and their designs, built once per session."""
+from __future__ import annotations
+
+import os
+import shutil
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+SPECS = ROOT / "specs"
+SHIPPED = ("numerical", "reactor")
+
+
+def require_tool(*tools: str) -> None:
+    """Skip when a tool is missing locally; with CI set, a missing tool is a failure."""
+    missing = [t for t in tools if shutil.which(t) is None]
+    if missing:
+        msg = f"missing tool(s): {', '.join(missing)} (.ci/run installs them)"
+        if os.environ.get("CI"):
+            pytest.fail(msg)
+        pytest.skip(msg)
+
+
+@pytest.fixture(scope="session")
+def specs():
+    from mmdesign.spec import load_spec
+
+    return {name: load_spec(SPECS / f"{name}.yaml") for name in SHIPPED}
+
+
+@pytest.fixture(scope="session")
+def designs(specs):
+    from mmdesign.design import design
+
+    return {name: design(s) for name, s in specs.items()}
+
+
+@pytest.fixture(scope="session")
+def libs(designs):
+    from mmdesign.build import compiled_controller
+
+    return {name: compiled_controller(d) for name, d in designs.items()}

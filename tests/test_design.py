@@ -1,0 +1,93 @@
+"""Design stage: LQ bank (4)-(6), UIMO LMIs (23)-(24) and the numpy certificate."""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from mmdesign.design import design
+from mmdesign.design.certificate import certify, vertex_matrices
+from mmdesign.design.uimo import solve_lmi, solve_structured
+from mmdesign.errors import DesignError
+from mmdesign.spec import parse_spec
+
+from .conftest import SPECS
+
+
+def _rho_max(spec) -> float:
+    return max(float(np.max(np.abs(np.linalg.eigvals(m.A)))) for m in spec.partial_models)
+
+
+@pytest.mark.parametrize("name", ["numerical", "reactor"])
+def test_shipped_specs_design_and_certify(designs, name):
+    d = designs[name]
+    c = d.certificate
+    assert c.lmi_min_eig > 0 and c.decrease_min_eig > 0
+    assert c.max_spectral_radius < c.rate_bound < 1.0
+    for i, g in enumerate(d.bank):  # every closed loop A_ai - B_ai K_i is stable
+        rho = np.max(np.abs(np.linalg.eigvals(d.mm.Aa[i] - np.outer(d.mm.Ba[i], g.K))))
+        assert rho < 1.0 and np.isclose(g.spectral_radius, rho)
+
+
+def test_numerical_max_decay_rate_matches_slowest_pole_bound(specs, designs):
+    spec = specs["numerical"]
+    assert spec.observer.decay_rate is None  # the shipped spec asks for 'max'
+    rho = _rho_max(spec)
+    bound = (1 - rho ** 2) / 2
+    alpha = designs["numerical"].observer.alpha
+    assert alpha <= bound
+    assert abs(alpha - bound) < 1e-3, (alpha, bound)
+
+
+def test_certificate_checks_the_paper_inequalities_independently(designs):
+    d = designs["reactor"]
+    g, X, a = d.observer, d.observer.X, d.observer.alpha
+    for row in vertex_matrices(d.mm, g):
+        for N in row:
+            lhs = N.T @ X @ N
+            assert np.linalg.eigvalsh((1 - 2 * a) * X - lhs).min() > 0
+    # E-bar solves (30) for every vertex: T-bar + E-bar C-bar_i T-bar = 0
+    for Ci in d.mm.Cbar:
+        assert np.allclose(d.mm.Tbar + g.Ebar * (Ci @ d.mm.Tbar), 0.0, atol=1e-15)
+
+
+def test_certificate_rejects_gains_that_break_the_lmis(designs):
+    d = designs["numerical"]
+    bad = dataclasses.replace(d.observer, Kbar=d.observer.Kbar + 5.0)
+    with pytest.raises(DesignError, match="certificate fails"):
+        certify(d.mm, bad)
+
+
+def test_infeasible_decay_rate_reports_largest_feasible_alpha():
+    text = (SPECS / "numerical.yaml").read_text().replace("decay_rate: max", "decay_rate: 0.2")
+    with pytest.raises(DesignError) as exc:
+        design(parse_spec(text, "n.yaml"))
+    msg = str(exc.value)
+    assert "infeasible at observer.decay_rate = 0.2" in msg
+    assert "largest certified decay rate is 0.148" in msg
+    assert "slowest partial-model pole" in msg
+    assert DesignError.exit_status == 3
+
+
+def test_unstable_partial_model_is_a_design_error():
+    text = (SPECS / "numerical.yaml").read_text().replace("[0.4, 0.1]]", "[0.4, 1.3]]", 1)
+    spec = parse_spec(text, "n.yaml")
+    assert _rho_max(spec) > 1
+    with pytest.raises(DesignError, match=">= 1"):
+        design(spec)
+
+
+def test_structured_synthesis_certifies_the_same_lmis(designs):
+    d = designs["reactor"]
+    g = solve_structured(d.mm, 0.009)
+    assert g is not None
+    cert = certify(d.mm, g)
+    assert cert.synthesis == "structured" and cert.max_spectral_radius < cert.rate_bound
+    assert solve_structured(d.mm, 0.0095) is None  # beyond (1 - 0.9906^2)/2 = 0.00934
+
+
+def test_lmi_solver_returns_none_beyond_the_bound(designs):
+    d = designs["numerical"]
+    assert solve_lmi(d.mm, 0.16) is None
+    assert solve_lmi(d.mm, 0.14) is not None
