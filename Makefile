@@ -25,5 +25,13 @@ generate: $(STAMP)
 test: $(STAMP)
 	$(PY) -m pytest -q
 
+## firmware: cross-compile every generated controller for Cortex-M4F; size, stack, PIL report
+firmware: $(STAMP)
+	$(PY) firmware/report.py
+
+## bench: benchmarks side by side with their peers; writes docs/benchmarks.md (not part of test)
+bench: $(STAMP)
+	$(PY) bench/run.py
+
 clean:
 	rm -rf build dist *.egg-info .pytest_cache

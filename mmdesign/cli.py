@@ -12,10 +12,13 @@ from pathlib import Path
 from .errors import MmdesignError, UsageError
 
 
-def _spec(path: str):
+def _spec(path: str, precision: str | None = None):
+    import dataclasses
+
     from .spec import load_spec
 
-    return load_spec(path)
+    spec = load_spec(path)
+    return dataclasses.replace(spec, precision=precision) if precision else spec
 
 
 def _design(spec):
@@ -101,7 +104,7 @@ def _runner(backend: str, d):
 def cmd_generate(args: argparse.Namespace) -> int:
     from .pipeline import generate
 
-    spec = _spec(args.spec)
+    spec = _spec(args.spec, args.precision)
     out = _out_dir(args, spec)
     report = generate(spec, out, verify=not args.no_verify)
     print(report)
@@ -111,7 +114,7 @@ def cmd_generate(args: argparse.Namespace) -> int:
 def cmd_verify(args: argparse.Namespace) -> int:
     from .verify import verify_spec
 
-    spec = _spec(args.spec)
+    spec = _spec(args.spec, args.precision)
     report = verify_spec(_design(spec))
     print(report.text())
     return 0 if report.ok else 4
@@ -143,9 +146,11 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("spec")
     c.add_argument("--out", metavar="DIR", help="output folder (default generated/<name>/)")
     c.add_argument("--no-verify", action="store_true", help="skip the closed-loop verification")
+    c.add_argument("--precision", choices=("double", "float"), help="override the spec's precision")
     c.set_defaults(func=cmd_generate)
     c = sub.add_parser("verify", help="C against the Python reference on every scenario (exit 4 on mismatch)")
     c.add_argument("spec")
+    c.add_argument("--precision", choices=("double", "float"), help="override the spec's precision")
     c.set_defaults(func=cmd_verify)
     return p
 
