@@ -111,6 +111,7 @@ static void numerical_laws(const numerical_real_t xhat[6], numerical_real_t e, n
 
 /* ---------------------------------------------------------------- API */
 
+/* State for k = 0 (see numerical.h): z(0) = 0, e(-1) = 0, u(-1) = u_initial, J(-1) = 0. */
 void numerical_init(numerical_state_t *s)
 {
     unsigned int i;
@@ -129,11 +130,14 @@ void numerical_init(numerical_state_t *s)
     s->compensation = 1;
 }
 
+/* Compensation of eqs. (46)-(49) on or off from the next sample on (see numerical.h). */
 void numerical_set_compensation(numerical_state_t *s, int on)
 {
     s->compensation = (on != 0) ? 1 : 0;
 }
 
+/* One sample k: y_meas = y(k), y_ref = y_c(k) in output units; writes u(k) and the estimates of
+ * sample k to *out and advances *s to sample k+1. Steps 1-7 below follow docs/method.md. */
 void numerical_step(numerical_state_t *s, numerical_real_t y_meas, numerical_real_t y_ref, numerical_out_t *out)
 {
     numerical_real_t xhat[6];

@@ -122,6 +122,7 @@ static void reactor_laws(const reactor_real_t xhat[6], reactor_real_t e, reactor
 
 /* ---------------------------------------------------------------- API */
 
+/* State for k = 0 (see reactor.h): z(0) = 0, e(-1) = 0, u(-1) = u_initial, J(-1) = 0. */
 void reactor_init(reactor_state_t *s)
 {
     unsigned int i;
@@ -140,11 +141,14 @@ void reactor_init(reactor_state_t *s)
     s->compensation = 1;
 }
 
+/* Compensation of eqs. (46)-(49) on or off from the next sample on (see reactor.h). */
 void reactor_set_compensation(reactor_state_t *s, int on)
 {
     s->compensation = (on != 0) ? 1 : 0;
 }
 
+/* One sample k: y_meas = y(k), y_ref = y_c(k) in output units; writes u(k) and the estimates of
+ * sample k to *out and advances *s to sample k+1. Steps 1-7 below follow docs/method.md. */
 void reactor_step(reactor_state_t *s, reactor_real_t y_meas, reactor_real_t y_ref, reactor_out_t *out)
 {
     reactor_real_t xhat[6];

@@ -1,0 +1,164 @@
+"""Code generation: the C contract (strict flags, headers alone, linking, determinism, golden files)."""
+from __future__ import annotations
+
+import re
+import struct
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from mmdesign.build import STRICT_FLAGS
+from mmdesign.codegen import c_literal, render
+from mmdesign.design.artifact import design_json
+
+from .conftest import ROOT, SHIPPED, require_tool
+
+REQUIRED_JSON = ("alpha", "X", "Kbar", "Ebar", "Abar", "Cbar", "K", "certificate")
+
+
+def _write(folder: Path, files: dict[str, str]) -> None:
+    for name, text in files.items():
+        (folder / name).write_text(text)
+
+
+def _gcc(args: list[str], cwd: Path) -> subprocess.CompletedProcess:
+    require_tool("gcc")
+    return subprocess.run(["gcc", *args], cwd=cwd, capture_output=True, text=True)
+
+
+@given(st.floats(allow_nan=False, allow_infinity=False))
+def test_double_literals_round_trip(x):
+    assert float(c_literal(x)) == x
+
+
+@given(st.floats(allow_nan=False, allow_infinity=False, width=32))
+def test_float_literals_round_trip(x):
+    text = c_literal(x, "float")
+    assert text.endswith("f")
+    assert struct.unpack("f", struct.pack("f", float(text[:-1])))[0] == x
+
+
+@pytest.mark.parametrize("precision", ["double", "float"])
+@pytest.mark.parametrize("name", SHIPPED)
+def test_library_and_header_alone_compile_with_strict_flags(designs, tmp_path, name, precision):
+    files = render(designs[name], precision)
+    _write(tmp_path, files)
+    extra = ["-Wdouble-promotion"] if precision == "float" else []
+    res = _gcc([*STRICT_FLAGS, *extra, "-c", f"{name}.c", "-o", f"{name}.o"], tmp_path)
+    assert res.returncode == 0 and res.stderr == "", res.stderr
+    (tmp_path / "only_header.c").write_text(f'#include "{name}.h"\nint mmd_unused;\n')
+    res = _gcc([*STRICT_FLAGS, *extra, "-c", "only_header.c", "-o", "h.o"], tmp_path)
+    assert res.returncode == 0 and res.stderr == "", res.stderr
+    if precision == "float":
+        c = files[f"{name}.c"]
+        body = re.sub(r"/\*.*?\*/", "", c, flags=re.S)  # code only, not comments
+        literals = re.findall(r"(?<![\w.])(\d+\.\d*(?:e[-+]?\d+)?f?)", body)
+        assert literals and all(lit.endswith("f") for lit in literals)
+        assert re.search(r"\bexp\(", body) is None and "expf(" in body
+
+
+def test_two_specs_and_two_instances_link_into_one_program(designs, tmp_path):
+    for name in SHIPPED:
+        _write(tmp_path, {k: v for k, v in render(designs[name]).items() if not k.endswith(".md")})
+    (tmp_path / "main.c").write_text(textwrap.dedent("""
+        #include <stdio.h>
+        #include "numerical.h"
+        #include "reactor.h"
+        int main(void)
+        {
+            numerical_state_t a, b;
+            reactor_state_t r1, r2;
+            numerical_out_t oa, ob;
+            reactor_out_t o1, o2;
+            int k;
+            numerical_init(&a); numerical_init(&b); reactor_init(&r1); reactor_init(&r2);
+            for (k = 0; k < 50; ++k) {
+                numerical_step(&a, 0.01 * k, 0.2, &oa);
+                numerical_step(&b, 0.01 * k, 0.2, &ob);
+                reactor_step(&r1, 0.3 * k, 35.0, &o1);
+                reactor_step(&r2, 0.0, 12.0, &o2);
+            }
+            printf("%.17g %.17g %.17g %.17g\\n", oa.u, ob.u, o1.u, o2.u);
+            return (oa.u == ob.u) ? 0 : 1;
+        }
+    """))
+    res = _gcc([*STRICT_FLAGS, "main.c", "numerical.c", "reactor.c", "-o", "app", "-lm"], tmp_path)
+    assert res.returncode == 0, res.stderr
+    run = subprocess.run([str(tmp_path / "app")], capture_output=True, text=True)
+    assert run.returncode == 0
+    ua, ub, u1, u2 = map(float, run.stdout.split())
+    assert ua == ub and u1 != u2  # instances share nothing
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_every_c_function_documents_what_it_computes(designs, name):
+    files = render(designs[name])
+    for fname in (f"{name}.c", f"{name}.h"):
+        lines = files[fname].splitlines()
+        for i, line in enumerate(lines):
+            if re.match(r"^(static )?void \w+\(", line):
+                before = "\n".join(lines[max(0, i - 8):i])
+                assert "*/" in before, f"{fname}: no comment before {line}"
+    header = files[f"{name}.h"]
+    for fn in ("_init", "_step", "_set_compensation"):
+        block = header[:header.index(f"void {name}{fn}(")].rsplit("/*", 1)[1]
+        assert re.search(r"sample|k = 0|k\+1", block), f"{fn}: timing not documented"
+    assert re.search(r"eqs?\. \(\d+\)", header.split(f"void {name}_step(")[0].rsplit("/*", 1)[1])
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_generation_is_deterministic_and_has_no_paths_or_timestamps(designs, specs, name):
+    from mmdesign.design import design
+
+    again = design(specs[name])
+    a = render(designs[name]) | {"design.json": design_json(designs[name])}
+    b = render(again) | {"design.json": design_json(again)}
+    assert a == b
+    for text in a.values():
+        assert str(ROOT) not in text and "/tmp/" not in text and "/home/" not in text
+        assert re.search(r"\b20\d\d-\d\d-\d\d\b|\d\d:\d\d:\d\d", text) is None
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_committed_generated_sources_are_not_stale(designs, name):
+    """The golden files: generated/<name>/ must equal a fresh render (make generate refreshes it)."""
+    fresh = render(designs[name]) | {"design.json": design_json(designs[name])}
+    folder = ROOT / "generated" / name
+    for fname, text in fresh.items():
+        assert (folder / fname).read_text() == text, f"generated/{name}/{fname} is stale: run make generate"
+
+
+def test_design_json_has_the_contract_fields(designs):
+    import json
+
+    rec = json.loads(design_json(designs["reactor"]))
+    for key in REQUIRED_JSON:
+        assert key in rec
+    n1 = designs["reactor"].mm.n + 1
+    assert np.array(rec["X"]).shape == (n1, n1)
+    assert len(rec["Cbar"]) == 3 and all(len(r) == n1 for r in rec["Cbar"])
+    assert [len(k) for k in rec["K"]] == [3, 3, 2]
+    assert rec["certificate"]["max_spectral_radius"] < 1
+
+
+def test_installed_package_finds_its_templates(tmp_path, designs):
+    """Build a wheel, install it into a bare folder and render from outside the checkout."""
+    res = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q",
+                          "-w", str(tmp_path / "wheel"), str(ROOT)], capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    wheel = next((tmp_path / "wheel").glob("mmdesign-*.whl"))
+    res = subprocess.run([sys.executable, "-m", "pip", "install", "--no-deps", "-q", "--target",
+                          str(tmp_path / "site"), str(wheel)], capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    code = ("import mmdesign, mmdesign.codegen as c; assert 'site' in mmdesign.__file__, mmdesign.__file__; "
+            "print(len(c._template_source('controller.c.j2')))")
+    run = subprocess.run([sys.executable, "-I", "-c", f"import sys; sys.path.insert(0, {str(tmp_path / 'site')!r}); "
+                          + code], capture_output=True, text=True, cwd=tmp_path)
+    assert run.returncode == 0, run.stderr
+    assert int(run.stdout) > 1000
