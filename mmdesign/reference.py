@@ -259,14 +259,29 @@ def _trajectory(rows: np.ndarray, n1: int, nx: int, Nm: int, meta: dict) -> Traj
 
 
 def simulate(d: Design, scenario: Scenario, ftc: bool = True, plant: Plant | None = None) -> Trajectory:
-    """Python reference run of a scenario: the closed-loop step mapped over all samples (mapaccum)."""
+    """Python reference run of a scenario: the closed-loop step mapped over all samples (mapaccum).
+
+    The samples are run in chunks of at most 2048 by one mapaccum Function (and one more for the
+    remainder), the closed-loop state carried from chunk to chunk. Building a single mapaccum over
+    the whole run costs time superlinear in its length (about 7 s for 10^5 samples); the chunks
+    evaluate the same SX step on the same doubles in the same order, so the result is identical.
+    """
+    chunk = 2048
     plant = plant or MultimodelPlant(d)
     y_ref, f, noise = scenario_signals(scenario)
     step = closed_loop_step(d, plant)
-    sim = step.mapaccum("closed_loop", scenario.steps)
-    w0 = np.concatenate([plant.initial_state(scenario), [d.spec.controller.u_initial], initial_state(d)])
-    _, rows = sim(w0, y_ref[None, :], f[None, :], noise[None, :], 1.0 if ftc else 0.0)
-    return _trajectory(np.array(rows), d.mm.n + 1, plant.n_states, d.mm.Nm,
+    w = np.concatenate([plant.initial_state(scenario), [d.spec.controller.u_initial], initial_state(d)])
+    ftc_value = 1.0 if ftc else 0.0
+    sims: dict[int, ca.Function] = {}
+    parts = []
+    for k0 in range(0, scenario.steps, chunk):
+        k1 = min(k0 + chunk, scenario.steps)
+        if k1 - k0 not in sims:
+            sims[k1 - k0] = step.mapaccum("closed_loop", k1 - k0)
+        ws, rows = sims[k1 - k0](w, y_ref[None, k0:k1], f[None, k0:k1], noise[None, k0:k1], ftc_value)
+        parts.append(rows.full())
+        w = ws[:, -1]
+    return _trajectory(np.hstack(parts), d.mm.n + 1, plant.n_states, d.mm.Nm,
                        {"backend": "python", "scenario": scenario.name, "ftc": ftc})
 
 
