@@ -1,0 +1,98 @@
+"""Verification: the compiled C against the Python reference, in closed loop (issue 3)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mmdesign.build import build_library
+from mmdesign.codegen import render
+from mmdesign.design import design
+from mmdesign.errors import DesignError, SpecError
+from mmdesign.spec import parse_spec
+from mmdesign.verify import TOLERANCE, verify_design
+
+from .conftest import SHIPPED, require_tool
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_shipped_specs_verify(designs, libs, name):
+    report = verify_design(designs[name], libs[name])
+    print(report.text())
+    assert report.ok
+    assert len(report.runs) == 2 * len(designs[name].spec.scenarios)
+    assert max(report.worst().values()) < TOLERANCE
+
+
+def test_verification_fails_on_a_perturbed_gain(designs, tmp_path):
+    """A change of 1e-6 in one integral gain of the C must be caught (the check can fail).
+
+    (A K-bar change would not be: with the multimodel as the plant the innovation y - y-hat is zero.)"""
+    require_tool("gcc")
+    d = designs["numerical"]
+    files = render(d)
+    c = files["numerical.c"]
+    k = c.index("NUMERICAL_KE[")
+    eq = c.index("{", k)
+    files["numerical.c"] = c[:eq + 1] + " 1e-6 +" + c[eq + 1:]  # perturb k_e of controller 0
+    lib = build_library({k2: v for k2, v in files.items() if k2.endswith((".c", ".h"))}, d, folder=tmp_path)
+    report = verify_design(d, lib)
+    assert not report.ok
+    assert "FAIL" in report.text()
+
+
+def random_spec_text(rng: np.random.Generator, index: int) -> str:
+    """A random stable multimodel: Nm in 1..4, n_i in 1..4, random distinct centers."""
+    Nm = int(rng.integers(1, 5))
+    models, rho = [], 0.0
+    for _ in range(Nm):
+        n = int(rng.integers(1, 5))
+        A = rng.normal(size=(n, n))
+        A *= rng.uniform(0.3, 0.9) / max(np.max(np.abs(np.linalg.eigvals(A))), 1e-9)
+        rho = max(rho, float(np.max(np.abs(np.linalg.eigvals(A)))))
+        B = rng.normal(size=(n, 1))
+        C = rng.normal(size=(1, n))
+        models.append((A, B, C))
+    centers = np.sort(rng.uniform(0.0, 1.0, Nm)).round(6)
+    alpha = 0.9 * (1 - rho * rho) / 2
+    q = ", ".join("{state: 1.0, integral: 0.1}" for _ in range(Nm))
+    mlines = "\n".join(f"  - {{A: {A.round(6).tolist()}, B: {B.round(6).tolist()}, C: {C.round(6).tolist()}}}"
+                       for A, B, C in models)
+    return f"""name: rnd{index}
+sampling_time: 1.0
+partial_models:
+{mlines}
+activation: {{variable: u, centers: {centers.tolist()}, sigma: 0.3}}
+fault: {{F: {float(rng.choice([1.0, -0.5, 2.0]))}}}
+observer: {{decay_rate: {alpha:.6f}}}
+controller: {{Q: [{q}], R: 1.0, u_min: -1.0, u_max: 1.0, u_initial: 0.0}}
+supervisor: {{zeta: 1.0, beta: 1.0, delta: 0.1}}
+scenarios:
+  - {{name: run, steps: 250, reference: [[0, 0.1], [120, -0.1]], fault: {{shape: step, start: 60, magnitude: 0.05}},
+     noise_std: 0.001, seed: {index}, x0: {[[0.1] * m[0].shape[0] for m in models]}}}
+"""
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_random_specs_verify_or_are_refused_cleanly(seed):
+    require_tool("gcc")
+    rng = np.random.default_rng(1000 + seed)
+    text = random_spec_text(rng, seed)
+    try:
+        d = design(parse_spec(text, f"rnd{seed}.yaml"))
+    except (DesignError, SpecError) as exc:  # a clean refusal, with a message that says what to change
+        assert str(exc)
+        return
+    report = verify_design(d)
+    assert report.ok, report.text()
+
+
+def test_random_spec_sweep_mostly_designs():
+    """Guard of the sweep above: refusals must stay the exception, or it would verify nothing."""
+    designed = 0
+    for seed in range(12):
+        try:
+            design(parse_spec(random_spec_text(np.random.default_rng(1000 + seed), seed)))
+            designed += 1
+        except (DesignError, SpecError):
+            pass
+    assert designed >= 10
