@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 SPECS := $(filter-out specs/reactor_plant.yaml,$(wildcard specs/*.yaml))
 
-.PHONY: all venv generate test bench firmware clean
+.PHONY: all venv generate test bench firmware plots clean
 
 all: generate
 
@@ -24,6 +24,11 @@ generate: $(STAMP)
 ## test: the whole test suite
 test: $(STAMP)
 	$(PY) -m pytest -q
+
+## plots: the closed-loop figures of both shipped examples, committed under docs/
+plots: $(STAMP)
+	$(PY) -m mmdesign simulate specs/numerical.yaml --scenario step_fault --out /tmp/mmdesign-numerical.csv --plot docs/numerical_step_fault.png
+	$(PY) -m mmdesign simulate specs/reactor.yaml --scenario step_fault --out /tmp/mmdesign-reactor.csv --plot docs/reactor_step_fault.png
 
 ## firmware: cross-compile every generated controller for Cortex-M4F; size, stack, PIL report
 firmware: $(STAMP)
