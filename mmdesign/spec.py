@@ -179,6 +179,8 @@ class Spec:
 
 # --------------------------------------------------------------------------- validation
 
+DOCUMENT = "<document>"  # field path of problems about the whole file (no space: one token)
+
 _SCHEMA: dict[tuple[str, ...], tuple[set[str], set[str]]] = {
     # path pattern (with '*' for list items): (required keys, optional keys)
     (): ({"name", "sampling_time", "partial_models", "activation", "fault", "observer", "controller",
@@ -193,119 +195,254 @@ _SCHEMA: dict[tuple[str, ...], tuple[set[str], set[str]]] = {
     ("scenarios", "*", "fault"): ({"shape", "start", "magnitude"}, {"stop", "duration", "period", "duty"}),
 }
 
+# What a required key holds: the 'expected' text of a "missing key" problem.
+_REQUIRED_WHAT = {
+    "name": "the controller's name, a C identifier",
+    "sampling_time": "the sampling time T > 0 in seconds",
+    "partial_models": "a list of partial models {A, B, C}",
+    "activation": "a mapping {variable, centers, sigma}",
+    "fault": "a mapping {F}",
+    "observer": "a mapping {decay_rate}",
+    "controller": "a mapping {Q, R, u_min, u_max, u_initial}",
+    "supervisor": "a mapping {zeta, beta, delta}",
+    "A": "the state matrix A_i (a list of rows)",
+    "B": "the input column B_i",
+    "C": "the output row C_i",
+    "variable": "'u'",
+    "centers": "one activation center per partial model",
+    "sigma": "the activation dispersion sigma > 0",
+    "F": "the sensor fault gain F (nonzero)",
+    "decay_rate": "a decay rate in (0, 0.5) or 'max'",
+    "Q": "the LQ state weights",
+    "R": "the LQ input weight R > 0",
+    "u_min": "the lower input limit",
+    "u_max": "the upper input limit",
+    "u_initial": "the input u(-1) before the first sample",
+    "zeta": "zeta > 0",
+    "beta": "beta > 0",
+    "delta": "delta > 0",
+    "steps": "the number of samples of the run",
+    "reference": "a list of [k_start, y_c] pairs",
+    "shape": " | ".join(FAULT_SHAPES),
+    "start": "the first faulty sample",
+    "magnitude": "the fault size",
+}
+
+# The optional fault parameters that each shape uses (the others are refused).
+_SHAPE_PARAMS = {"step": set(), "ramp": {"duration"}, "sine": {"period"}, "intermittent": {"period", "duty"}}
+
+_MISSING = object()  # what _Checker.get returns for an absent key (already reported by section())
+_SIMPLE_KEY = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.\-]*")
+
+
+def _oneline(text: str) -> str:
+    """``text`` with control characters escaped, so one problem is one line."""
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in str(text))
+
+
+def _to_float(x: int | float) -> float:
+    try:
+        return float(x)
+    except OverflowError:  # an integer beyond the float range
+        return math.inf if x > 0 else -math.inf
+
+
+def _is_number(x: Any) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+
+def _is_finite(x: Any) -> bool:
+    return _is_number(x) and math.isfinite(_to_float(x))
+
+
+def _num(x: int | float) -> str:
+    if isinstance(x, int) and x.bit_length() > 64:
+        return f"an integer of {len(str(abs(x)))} digits"
+    if isinstance(x, float) and math.isnan(x):
+        return "not a number (.nan)"
+    if isinstance(x, float) and math.isinf(x):
+        return "infinite" if x > 0 else "minus infinity"
+    return str(x)
+
+
+def _plural(n: int, word: str, words: str | None = None) -> str:
+    return f"{n} {word if n == 1 else (words or word + 's')}"
+
+
+def _kind(value: Any) -> str:
+    if value is _MISSING:
+        return "missing"
+    if value is None:
+        return "empty (null)"
+    if isinstance(value, bool):
+        return f"a boolean ({str(value).lower()})"
+    if isinstance(value, str):
+        text = value if len(value) <= 40 else value[:37] + "..."
+        return f"a string ('{_oneline(text)}')"
+    if isinstance(value, float) and not math.isfinite(value):
+        return _num(value)
+    if isinstance(value, (int, float)):
+        return f"the number {_num(value)}" if not (isinstance(value, int) and value.bit_length() > 64) \
+            else _num(value)
+    if isinstance(value, list):
+        return f"a list of {_plural(len(value), 'entry', 'entries')}"
+    if isinstance(value, dict):
+        return "a mapping"
+    return f"a {type(value).__name__} value"
+
+
+def _dotted(path: tuple[Any, ...]) -> str:
+    """``scenarios[0].fault.shape``; keys that are not plain words are quoted, without spaces."""
+    out = ""
+    for key in path:
+        if isinstance(key, int):
+            out += f"[{key}]"
+        elif _SIMPLE_KEY.fullmatch(str(key)):
+            out += f".{key}" if out else str(key)
+        else:
+            out += "['" + _oneline(str(key)).replace(" ", "\\x20") + "']"
+    return out or DOCUMENT
+
 
 class _Checker:
-    """Collects located problems while reading values out of the YAML tree."""
+    """Collects located problems while reading values out of the YAML tree.
+
+    Readers return ``None`` for a value that is wrong (after recording a problem)
+    or absent (a required key that is absent was reported once by :meth:`section`),
+    so every present value is checked even when a sibling or a parent key is missing.
+    """
 
     def __init__(self, doc: Located) -> None:
         self.doc = doc
         self.problems: list[Problem] = []
 
-    def fail(self, path: tuple[Any, ...], message: str, expected: str) -> None:
-        line, col = self.doc.at(path)
-        self.problems.append(Problem(_dotted(path), message, expected, line, col))
+    def fail(self, path: tuple[Any, ...], message: str, expected: str, *, at_key: bool = False) -> None:
+        line, col = self.doc.key_at(path) if at_key else self.doc.at(path)
+        self.problems.append(Problem(_dotted(path), _oneline(message), _oneline(expected), line, col))
 
     def get(self, path: tuple[Any, ...]) -> Any:
         node = self.doc.data
         for key in path:
-            node = node[key]
+            if isinstance(node, dict) and key in node:
+                node = node[key]
+            elif isinstance(node, list) and isinstance(key, int) and 0 <= key < len(node):
+                node = node[key]
+            else:
+                return _MISSING
         return node
 
-    def keys(self, path: tuple[Any, ...], pattern: tuple[str, ...]) -> bool:
-        """Check that the mapping at ``path`` has exactly the schema's keys."""
+    def has(self, path: tuple[Any, ...]) -> bool:
+        return self.get(path) is not _MISSING
+
+    def section(self, path: tuple[Any, ...], pattern: tuple[str, ...]) -> dict | None:
+        """The mapping at ``path`` (None if absent or not a mapping); reports unknown and missing keys."""
         value = self.get(path)
+        if value is _MISSING:
+            return None
         if not isinstance(value, dict):
-            self.fail(path, f"is {_kind(value)}", "a mapping")
-            return False
+            self.fail(path, f"is {_kind(value)}", "a mapping" + (f" {{{', '.join(sorted(_SCHEMA[pattern][0]))}}}"
+                                                               if _SCHEMA[pattern][0] else ""))
+            return None
         required, optional = _SCHEMA[pattern]
         allowed = required | optional
         for key in value:
             if key not in allowed:
                 close = difflib.get_close_matches(str(key), sorted(allowed), n=1)
                 hint = f" (did you mean '{close[0]}'?)" if close else ""
-                self.fail(path + (key,), f"unknown key '{key}'{hint}", "one of " + ", ".join(sorted(allowed)))
-        ok = True
+                self.fail(path + (key,), f"unknown key '{key}'{hint}", "one of " + ", ".join(sorted(allowed)),
+                          at_key=True)
         for key in sorted(required - set(value)):
-            self.fail(path, f"missing key '{key}'", f"'{key}' in this mapping")
-            ok = False
-        return ok
+            where = _dotted(path) if path else "the top level"
+            self.fail(path + (key,), f"missing key '{key}' in {where}", _REQUIRED_WHAT.get(key, f"a '{key}' key"))
+        return value
+
+    def complete(self, path: tuple[Any, ...], pattern: tuple[str, ...]) -> bool:
+        """Whether the mapping at ``path`` has every required key (problems were reported by section())."""
+        value = self.get(path)
+        return isinstance(value, dict) and _SCHEMA[pattern][0] <= set(value)
 
     def number(self, path: tuple[Any, ...], *, low: float | None = None, high: float | None = None,
                low_open: bool = False, high_open: bool = False, what: str = "a number") -> float | None:
         value = self.get(path)
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
+        if value is _MISSING:
+            return None
+        if not _is_number(value):
             self.fail(path, f"is {_kind(value)}", what)
             return None
-        x = float(value)
+        x = _to_float(value)
         if not math.isfinite(x):
-            self.fail(path, f"is {x}", f"a finite number")
+            self.fail(path, f"is {_kind(value)}", "a finite number" if what == "a number" else f"{what} (finite)")
             return None
         if low is not None and (x < low or (low_open and x == low)):
-            self.fail(path, f"is {x:g}", what)
+            self.fail(path, f"is {_num(value)}", what)
             return None
         if high is not None and (x > high or (high_open and x == high)):
-            self.fail(path, f"is {x:g}", what)
+            self.fail(path, f"is {_num(value)}", what)
             return None
         return x
 
     def integer(self, path: tuple[Any, ...], *, low: int, high: int, what: str) -> int | None:
         value = self.get(path)
+        if value is _MISSING:
+            return None
         if isinstance(value, bool) or not isinstance(value, int):
             self.fail(path, f"is {_kind(value)}", what)
             return None
         if not low <= value <= high:
-            self.fail(path, f"is {value}", what)
+            self.fail(path, f"is {_num(value)}", what)
             return None
         return int(value)
 
-    def matrix(self, path: tuple[Any, ...], what: str) -> np.ndarray | None:
-        """A matrix as a list of equal-length rows of finite numbers (a scalar is 1x1)."""
+    def string(self, path: tuple[Any, ...], what: str = "a string") -> str | None:
         value = self.get(path)
-        if isinstance(value, (int, float)) and not isinstance(value, bool):
-            value = [[value]]
-        if not isinstance(value, list) or not value:
+        if value is _MISSING:
+            return None
+        if not isinstance(value, str):
             self.fail(path, f"is {_kind(value)}", what)
             return None
-        rows = [r if isinstance(r, list) else [r] for r in value]
-        width = len(rows[0])
-        ok = width > 0
-        for i, row in enumerate(rows):
+        return value
+
+    def matrix(self, path: tuple[Any, ...], what: str, flat: str = "column") -> np.ndarray | None:
+        """A matrix as a list of equal-length rows of finite numbers.
+
+        A number is a 1x1 matrix; a flat list of numbers is a column (``flat="column"``) or a row.
+        """
+        value = self.get(path)
+        if value is _MISSING:
+            return None
+        if _is_number(value):
+            value = [[value]]
+            entry_paths = [[path]]
+        elif isinstance(value, list) and value and all(not isinstance(r, list) for r in value):
+            entry_paths = [[path + (i,)] for i in range(len(value))]
+            value = [[x] for x in value]
+            if flat == "row":
+                value, entry_paths = [[r[0] for r in value]], [[p[0] for p in entry_paths]]
+        elif isinstance(value, list) and value and all(isinstance(r, list) for r in value):
+            entry_paths = [[path + (i, j) for j in range(len(r))] for i, r in enumerate(value)]
+        elif isinstance(value, list) and value:
+            i = next(i for i, r in enumerate(value) if not isinstance(r, list))
+            self.fail(path + (i,), f"is {_kind(value[i])} where the other rows are lists", what)
+            return None
+        else:
+            self.fail(path, "is an empty matrix" if value == [] else f"is {_kind(value)}", what)
+            return None
+        width = len(value[0])
+        if width == 0:
+            self.fail(path, "is an empty matrix", what)
+            return None
+        for i, row in enumerate(value):
             if len(row) != width:
-                self.fail(path + (i,), f"has {len(row)} entries where row 0 has {width} (ragged matrix)", what)
+                self.fail(path + (i,), f"has {_plural(len(row), 'entry', 'entries')} where row 0 has {width} "
+                          "(ragged matrix)", what)
                 return None
-            for j, x in enumerate(row):
-                p = path + (i, j) if isinstance(value[i], list) else path + (i,)
-                if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(float(x)):
+        ok = True
+        for row, paths in zip(value, entry_paths):
+            for x, p in zip(row, paths):
+                if not _is_finite(x):
                     self.fail(p, f"is {_kind(x)}", "a finite number")
                     ok = False
-        if not ok:
-            if width == 0:
-                self.fail(path, "is an empty matrix", what)
-            return None
-        return np.array(rows, dtype=float)
-
-
-def _kind(value: Any) -> str:
-    if value is None:
-        return "empty (null)"
-    if isinstance(value, bool):
-        return f"a boolean ({str(value).lower()})"
-    if isinstance(value, str):
-        return f"a string ('{value[:40]}')"
-    if isinstance(value, (int, float)):
-        return f"the number {value}"
-    if isinstance(value, list):
-        return f"a list of {len(value)} entries"
-    if isinstance(value, dict):
-        return "a mapping"
-    return type(value).__name__
-
-
-def _dotted(path: tuple[Any, ...]) -> str:
-    out = ""
-    for key in path:
-        out += f"[{key}]" if isinstance(key, int) else (f".{key}" if out else str(key))
-    return out
+        return np.array([[_to_float(x) for x in row] for row in value], dtype=float) if ok else None
 
 
 def load_spec(path: str | Path) -> Spec:
@@ -315,96 +452,120 @@ def load_spec(path: str | Path) -> Spec:
     try:
         raw = path.read_bytes()
     except OSError as exc:
-        raise SpecError(file, [Problem("", f"cannot be read ({exc.strerror})", "a readable YAML file", 1, 1)])
+        reason = exc.strerror or type(exc).__name__
+        raise SpecError(file, [Problem(DOCUMENT, f"cannot be read ({reason})", "a readable YAML file", 1, 1)])
     try:
         text = raw.decode("utf-8")
-    except UnicodeDecodeError:
-        raise SpecError(file, [Problem("", "is not UTF-8 text", "a UTF-8 YAML file", 1, 1)])
+    except UnicodeDecodeError as exc:
+        line = raw.count(b"\n", 0, exc.start) + 1
+        col = exc.start - (raw.rfind(b"\n", 0, exc.start) + 1) + 1
+        raise SpecError(file, [Problem(DOCUMENT, f"is not UTF-8 text (byte 0x{raw[exc.start]:02x})",
+                                       "a UTF-8 YAML file", line, col)])
     return parse_spec(text, file, hashlib.sha256(raw).hexdigest())
 
 
 def parse_spec(text: str, file: str = "<string>", sha256: str = "") -> Spec:
-    """Validate a spec given as YAML text (see :func:`load_spec`)."""
+    """Validate a spec given as YAML text (see :func:`load_spec`).
+
+    Returns a :class:`Spec`, or raises :class:`SpecError` listing every problem
+    found, sorted by line and column. No other exception escapes.
+    """
     if not sha256:
-        sha256 = hashlib.sha256(text.encode()).hexdigest()
+        sha256 = hashlib.sha256(text.encode("utf-8", "surrogatepass")).hexdigest()
     try:
         doc = load_located(text)
     except YamlSyntaxError as exc:
-        raise SpecError(file, [Problem("", f"YAML syntax error: {exc.message}", "valid YAML", exc.line, exc.col)])
+        raise SpecError(file, [Problem(DOCUMENT, _oneline(f"invalid YAML: {exc.message}"), "valid YAML",
+                                       exc.line, exc.col)]) from None
     if doc.data is None:
-        raise SpecError(file, [Problem("", "the file is empty", "a YAML mapping with the spec's keys", 1, 1)])
+        raise SpecError(file, [Problem(DOCUMENT, "the file is empty", "a YAML mapping with the spec's keys", 1, 1)])
     ck = _Checker(doc)
     for dup_path, (line, col) in doc.duplicates:
-        ck.problems.append(Problem(_dotted(dup_path), "duplicate key", "each key once", line, col))
+        ck.problems.append(Problem(_dotted(dup_path), "duplicate key (the later value would silently win)",
+                                   "each key once in a mapping", line, col))
     if not isinstance(doc.data, dict):
         ck.fail((), f"the top level is {_kind(doc.data)}", "a mapping with the spec's keys")
-        raise SpecError(file, ck.problems)
-    spec = _read_spec(ck, file, sha256)
-    if ck.problems or spec is None:
-        raise SpecError(file, sorted(ck.problems, key=lambda p: (p.line, p.col)))
-    return spec
+    else:
+        spec = _read_spec(ck, file, sha256)
+        if not ck.problems and spec is not None:
+            return spec
+        if not ck.problems:  # a reader refused a value without saying why: a bug, but never a silent one
+            ck.fail((), "is invalid", "a valid spec")
+    raise SpecError(file, sorted(ck.problems, key=lambda p: (p.line, p.col)))
 
 
 def _read_spec(ck: _Checker, file: str, sha256: str) -> Spec | None:
-    ck.keys((), ())
+    ck.section((), ())
     d = ck.doc.data
-    name = _read_name(ck) if "name" in d else None
-    T = ck.number(("sampling_time",), low=0.0, low_open=True, what="a sampling time T > 0") \
-        if "sampling_time" in d else None
+    name = _read_name(ck)
+    if "description" in d:
+        ck.string(("description",), "a one-line description (a string)")
+    T = ck.number(("sampling_time",), low=0.0, low_open=True, what="a sampling time T > 0 (seconds)")
     precision = _read_choice(ck, ("precision",), ("double", "float"), "double")
     compensation = _read_choice(ck, ("compensation",), COMPENSATION_MODES, "always")
-    models = _read_models(ck) if "partial_models" in d else None
-    activation = _read_activation(ck, models) if "activation" in d and ck.keys(("activation",), ("activation",)) \
-        else None
+    models = _read_models(ck)
+    if models is not None and T is not None:
+        _check_stabilisable(ck, models, T)
+    activation = _read_activation(ck, models)
     F = None
-    if "fault" in d and ck.keys(("fault",), ("fault",)):
-        F = ck.number(("fault", "F"), what="a finite number")
+    if ck.section(("fault",), ("fault",)) is not None:
+        F = ck.number(("fault", "F"), what="a finite number F")
         if F is not None and F == 0.0:
             ck.fail(("fault", "F"), "is 0, which violates the rank condition (31)", "a nonzero F")
             F = None
-    observer = _read_observer(ck) if "observer" in d and ck.keys(("observer",), ("observer",)) else None
-    controller = _read_controller(ck, models) if "controller" in d and ck.keys(("controller",), ("controller",)) \
-        else None
+    observer = _read_observer(ck)
+    controller = _read_controller(ck, models)
     supervisor = None
-    if "supervisor" in d and ck.keys(("supervisor",), ("supervisor",)):
+    if ck.section(("supervisor",), ("supervisor",)) is not None:
         vals = [ck.number(("supervisor", k), low=0.0, low_open=True, what=f"{k} > 0")
                 for k in ("zeta", "beta", "delta")]
         supervisor = SupervisorSpec(*vals) if None not in vals else None  # type: ignore[arg-type]
     scenarios = _read_scenarios(ck, models) if "scenarios" in d else ()
-    if models is not None and controller is not None:
-        _check_stabilisable(ck, models, T)
-    parts = (name, T, models, activation, F, observer, controller, supervisor, scenarios)
+    parts = (name, T, models, activation, F, observer, controller, supervisor, scenarios, precision, compensation)
     if any(p is None for p in parts):
         return None
     return Spec(name, T, models, activation, F, observer, controller, supervisor, scenarios,  # type: ignore[arg-type]
-                precision=precision or "double", compensation=compensation or "always", source=file, sha256=sha256)
+                precision=precision, compensation=compensation, source=file, sha256=sha256)  # type: ignore[arg-type]
 
 
 def _read_name(ck: _Checker) -> str | None:
     value = ck.get(("name",))
-    what = f"a C identifier of at most {MAX_NAME} characters that is not a C keyword"
-    if not isinstance(value, str) or not re.fullmatch(r"[A-Za-z][A-Za-z0-9_]*", value):
+    if value is _MISSING:
+        return None
+    what = (f"a C identifier (a letter, then letters, digits or '_') of at most {MAX_NAME} characters "
+            "that is not a C keyword")
+    if not isinstance(value, str):
         ck.fail(("name",), f"is {_kind(value)}, not a C identifier", what)
         return None
-    if value in C_KEYWORDS or keyword.iskeyword(value) or len(value) > MAX_NAME:
-        ck.fail(("name",), f"'{value}' is a reserved word or too long", what)
+    if not re.fullmatch(r"[A-Za-z][A-Za-z0-9_]*", value):
+        ck.fail(("name",), f"'{value}' is not a C identifier", what)
+        return None
+    if len(value) > MAX_NAME:
+        ck.fail(("name",), f"'{value[:MAX_NAME]}...' has {len(value)} characters, beyond the limit", what)
+        return None
+    if value in C_KEYWORDS or keyword.iskeyword(value):
+        ck.fail(("name",), f"'{value}' is a reserved word (C keyword)", what)
         return None
     return value
 
 
 def _read_choice(ck: _Checker, path: tuple[str, ...], choices: tuple[str, ...], default: str) -> str | None:
-    if path[0] not in ck.doc.data:
-        return default
     value = ck.get(path)
-    if value not in choices:
-        ck.fail(path, f"is {_kind(value)}", " or ".join(choices))
+    if value is _MISSING:
+        return default
+    if not isinstance(value, str) or value not in choices:
+        close = difflib.get_close_matches(value, choices, n=1) if isinstance(value, str) else []
+        hint = f" (did you mean '{close[0]}'?)" if close else ""
+        ck.fail(path, f"is {_kind(value)}{hint}", " or ".join(f"'{c}'" for c in choices))
         return None
-    return str(value)
+    return value
 
 
 def _read_models(ck: _Checker) -> tuple[PartialModel, ...] | None:
     value = ck.get(("partial_models",))
-    what = f"a list of 1 to {MAX_MODELS} partial models"
+    if value is _MISSING:
+        return None
+    what = f"a list of 1 to {MAX_MODELS} partial models, each a mapping {{A, B, C}}"
     if not isinstance(value, list) or not value:
         ck.fail(("partial_models",), f"is {_kind(value)}", what)
         return None
@@ -414,116 +575,138 @@ def _read_models(ck: _Checker) -> tuple[PartialModel, ...] | None:
     models: list[PartialModel] = []
     for i in range(len(value)):
         p = ("partial_models", i)
-        if not ck.keys(p, ("partial_models", "*")):
+        d = ck.section(p, ("partial_models", "*"))
+        if d is None:
             continue
-        A = ck.matrix(p + ("A",), "a square matrix A_i (list of rows)")
-        B = ck.matrix(p + ("B",), "a column B_i with one row per state (SISO: one input)")
-        C = ck.matrix(p + ("C",), "a row C_i with one entry per state (SISO: one output)")
-        if A is None or B is None or C is None:
-            continue
-        n = A.shape[0]
-        ok = True
-        if A.shape[0] != A.shape[1]:
-            ck.fail(p + ("A",), f"is {A.shape[0]}x{A.shape[1]}, not square", "a square matrix A_i")
+        if "name" in d:
+            ck.string(p + ("name",), "a label (a string)")
+        A = ck.matrix(p + ("A",), "a square matrix A_i (a list of rows)")
+        B = ck.matrix(p + ("B",), "a column B_i with one row per state (SISO: one input)", flat="column")
+        C = ck.matrix(p + ("C",), "a row C_i with one entry per state (SISO: one output)", flat="row")
+        n: int | None = None
+        ok = A is not None
+        if A is not None:
+            if A.shape[0] != A.shape[1]:
+                ck.fail(p + ("A",), f"is {A.shape[0]}x{A.shape[1]}, not square", "a square matrix A_i")
+                ok = False
+            elif A.shape[0] > MAX_ORDER:
+                ck.fail(p + ("A",), f"has order {A.shape[0]}, beyond the limit",
+                        f"at most {MAX_ORDER} states per partial model")
+                ok = False
+            else:
+                n = A.shape[0]
+        if B is None:
             ok = False
-        elif n > MAX_ORDER:
-            ck.fail(p + ("A",), f"has order {n}, beyond the limit", f"at most {MAX_ORDER} states per partial model")
+        elif B.shape[1] != 1:
+            if B.shape[0] == 1 and B.shape[1] == n:
+                ck.fail(p + ("B",), f"is a row of {n} entries",
+                        f"a column [[b_1], ..., [b_{n}]] (one input; the method is SISO)")
+            else:
+                ck.fail(p + ("B",), f"has {B.shape[1]} input columns", "one input column (the method is SISO)")
             ok = False
-        if B.shape == (1, n) and n > 1:
-            B = B.T  # a row written for a column
-        if B.shape[1] != 1:
-            ck.fail(p + ("B",), f"has {B.shape[1]} input columns", "one input column (the method is SISO)")
+        elif n is not None and B.shape[0] != n:
+            ck.fail(p + ("B",), f"has {_plural(B.shape[0], 'row')} where A has {n}", f"{n} rows, one per state")
             ok = False
-        elif B.shape[0] != n:
-            ck.fail(p + ("B",), f"has {B.shape[0]} rows where A has {n}", f"{n} rows")
-            ok = False
-        if C.shape[0] != 1 and C.shape[1] == 1 and C.shape[0] == n and n > 1:
-            ck.fail(p + ("C",), f"is a column of {n} entries", f"a row [c_1, ..., c_{n}] (one output)")
+        if C is None:
             ok = False
         elif C.shape[0] != 1:
-            ck.fail(p + ("C",), f"has {C.shape[0]} output rows", "one output row (the method is SISO)")
+            if C.shape[1] == 1 and C.shape[0] == n and n > 1:
+                ck.fail(p + ("C",), f"is a column of {n} entries", f"a row [[c_1, ..., c_{n}]] (one output)")
+            else:
+                ck.fail(p + ("C",), f"has {C.shape[0]} output rows", "one output row (the method is SISO)")
             ok = False
-        elif C.shape[1] != n:
-            ck.fail(p + ("C",), f"has {C.shape[1]} columns where A has {n}", f"{n} columns")
+        elif n is not None and C.shape[1] != n:
+            ck.fail(p + ("C",), f"has {_plural(C.shape[1], 'column')} where A has {n}",
+                    f"{n} columns, one per state")
             ok = False
-        if ok:
+        if ok and A is not None and B is not None and C is not None:
             models.append(PartialModel(A, B[:, 0].copy(), C[0].copy()))
     return tuple(models) if len(models) == len(value) else None
 
 
 def _read_activation(ck: _Checker, models: tuple[PartialModel, ...] | None) -> Activation | None:
-    var = ck.get(("activation", "variable"))
-    ok = True
-    if var != "u":
-        ck.fail(("activation", "variable"), f"is {_kind(var)}", "'u' (the applied input u(k-1))")
+    base = ("activation",)
+    if ck.section(base, base) is None:
+        return None
+    ok = ck.complete(base, base)
+    var = ck.get(base + ("variable",))
+    if var is not _MISSING and var != "u":
+        ck.fail(base + ("variable",), f"is {_kind(var)}", "'u' (the applied input u(k-1))")
         ok = False
-    centers = ck.get(("activation", "centers"))
+    centers = ck.get(base + ("centers",))
     cs: list[float] = []
-    if not isinstance(centers, list) or not centers:
-        ck.fail(("activation", "centers"), f"is {_kind(centers)}", "a list of centers c_i, one per partial model")
+    if centers is _MISSING:
+        pass
+    elif not isinstance(centers, list) or not centers:
+        ck.fail(base + ("centers",), f"is {_kind(centers)}", "a list of centers c_i, one per partial model")
         ok = False
     else:
         for i in range(len(centers)):
-            c = ck.number(("activation", "centers", i))
-            ok = ok and c is not None
-            if c is not None:
-                if c in cs:
-                    ck.fail(("activation", "centers", i), f"duplicates center {c:g}", "distinct centers")
-                    ok = False
+            c = ck.number(base + ("centers", i), what="a center c_i (a finite number, in the units of u)")
+            if c is None:
+                ok = False
+            elif c in cs:
+                ck.fail(base + ("centers", i), f"duplicates center {c:g}", "distinct centers")
+                ok = False
+            else:
                 cs.append(c)
         if models is not None and len(centers) != len(models):
-            ck.fail(("activation", "centers"), f"has {len(centers)} centers for {len(models)} partial models",
+            ck.fail(base + ("centers",), f"has {len(centers)} centers for {len(models)} partial models",
                     f"{len(models)} centers, one per partial model")
             ok = False
-    sigma = ck.number(("activation", "sigma"), low=0.0, low_open=True, what="a dispersion sigma > 0")
+    sigma = ck.number(base + ("sigma",), low=0.0, low_open=True, what="a dispersion sigma > 0")
     if not ok or sigma is None:
         return None
     return Activation("u", tuple(cs), sigma)
 
 
 def _read_observer(ck: _Checker) -> ObserverSpec | None:
-    value = ck.get(("observer", "decay_rate"))
-    synthesis = "lmi"
-    if "synthesis" in ck.get(("observer",)):
-        synthesis = ck.get(("observer", "synthesis"))
-        if synthesis not in ("lmi", "structured"):
-            ck.fail(("observer", "synthesis"), f"is {_kind(synthesis)}", "'lmi' or 'structured'")
-            return None
-    if value == "max":
-        return ObserverSpec(None, synthesis)
-    if isinstance(value, str):
-        ck.fail(("observer", "decay_rate"), f"is {_kind(value)}", "a decay rate alpha in (0, 0.5), or 'max'")
+    base = ("observer",)
+    if ck.section(base, base) is None:
         return None
-    alpha = ck.number(("observer", "decay_rate"), low=0.0, high=0.5, low_open=True, high_open=True,
-                      what="a decay rate alpha in (0, 0.5), or 'max'")
-    return ObserverSpec(alpha, synthesis) if alpha is not None else None
+    synthesis = _read_choice(ck, base + ("synthesis",), ("lmi", "structured"), "lmi")
+    value = ck.get(base + ("decay_rate",))
+    what = "a decay rate alpha in (0, 0.5), or 'max'"
+    if value is _MISSING:
+        return None
+    if value == "max":
+        alpha = None
+    elif isinstance(value, str):
+        ck.fail(base + ("decay_rate",), f"is {_kind(value)}", what)
+        return None
+    else:
+        alpha = ck.number(base + ("decay_rate",), low=0.0, high=0.5, low_open=True, high_open=True, what=what)
+        if alpha is None:
+            return None
+    return ObserverSpec(alpha, synthesis) if synthesis is not None else None
 
 
 def _weight(value: Any, size: int) -> np.ndarray | None:
     """One LQ weight of size ``size`` from a scalar, a diagonal, a full matrix or {state, integral}."""
-    if isinstance(value, bool):
-        return None
-    if isinstance(value, (int, float)):
-        return float(value) * np.eye(size)
+    if _is_number(value):
+        return _to_float(value) * np.eye(size)
     if isinstance(value, dict) and set(value) == {"state", "integral"}:
-        q = [value["state"]] * (size - 1) + [value["integral"]]
-        return _weight(q, size)
+        if not (_is_number(value["state"]) and _is_number(value["integral"])):
+            return None
+        return np.diag([_to_float(value["state"])] * (size - 1) + [_to_float(value["integral"])])
     if isinstance(value, list) and len(value) == size:
-        if all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in value):
-            return np.diag(np.array(value, dtype=float))
-        if all(isinstance(r, list) and len(r) == size and
-               all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in r) for r in value):
-            return np.array(value, dtype=float)
+        if all(_is_number(x) for x in value):
+            return np.diag([_to_float(x) for x in value])
+        if all(isinstance(r, list) and len(r) == size and all(_is_number(x) for x in r) for r in value):
+            return np.array([[_to_float(x) for x in r] for r in value], dtype=float)
     return None
 
 
 def _psd_problem(M: np.ndarray, strict: bool) -> str | None:
     if not np.all(np.isfinite(M)):
         return "has entries that are not finite"
-    if not np.allclose(M, M.T, rtol=0, atol=1e-12 * max(1.0, np.abs(M).max())):
+    scale = float(np.abs(M).max())
+    if scale > 1e150:
+        return f"has entries as large as {scale:.3g}"
+    if not np.allclose(M, M.T, rtol=0, atol=1e-12 * max(1.0, scale)):
         return "is not symmetric"
     lam = float(np.linalg.eigvalsh(M).min())
-    tol = 1e-12 * max(1.0, float(np.abs(M).max()))
+    tol = 1e-12 * max(1.0, scale)
     if (strict and lam <= tol) or (not strict and lam < -tol):
         return f"has smallest eigenvalue {lam:.3g}"
     return None
@@ -531,50 +714,64 @@ def _psd_problem(M: np.ndarray, strict: bool) -> str | None:
 
 def _read_controller(ck: _Checker, models: tuple[PartialModel, ...] | None) -> ControllerSpec | None:
     base = ("controller",)
-    Qs: list[np.ndarray] = []
+    if ck.section(base, base) is None:
+        return None
+    ok = ck.complete(base, base)
+    Qs: list[np.ndarray | None] = []
     qv = ck.get(base + ("Q",))
     what_q = ("a weight per augmented model (size n_i+1): a number, a diagonal list, a full matrix, "
               "{state: q, integral: q}, or a list of these with one per partial model")
-    if models is not None:
+    if models is None or qv is _MISSING:
+        ok = False
+    else:
         shared = [_weight(qv, m.n + 1) for m in models]
         if all(q is not None for q in shared):
-            Qs = shared  # type: ignore[assignment]
+            Qs = shared
             paths = [base + ("Q",)] * len(models)
         elif isinstance(qv, list) and len(qv) == len(models):
             paths = [base + ("Q", i) for i in range(len(models))]
             for i, m in enumerate(models):
                 q = _weight(qv[i], m.n + 1)
                 if q is None:
-                    ck.fail(paths[i], f"does not fit partial model {i} (n = {m.n})", what_q)
-                Qs.append(q)  # type: ignore[arg-type]
+                    ck.fail(paths[i], f"is {_kind(qv[i])}, which does not fit partial model {i} (n = {m.n})",
+                            what_q)
+                Qs.append(q)
         else:
-            ck.fail(base + ("Q",), "does not fit every partial model", what_q)
+            sizes = ", ".join(str(m.n + 1) for m in models)
+            ck.fail(base + ("Q",), f"is {_kind(qv)}, which does not fit every partial model (sizes {sizes})",
+                    what_q)
             paths = []
+            ok = False
         for i, (q, p) in enumerate(zip(Qs, paths)):
-            if q is not None and (msg := _psd_problem(q, strict=False)):
-                ck.fail(p, f"{msg} (for partial model {i})", "Q positive semidefinite")
+            if q is None:
+                ok = False
+            elif msg := _psd_problem(q, strict=False):
+                ck.fail(p, f"{msg} (for partial model {i})", "Q symmetric positive semidefinite")
+                ok = False
     rv = ck.get(base + ("R",))
-    if isinstance(rv, list) and len(rv) == 1:
-        rv = rv[0][0] if isinstance(rv[0], list) and len(rv[0]) == 1 else rv[0]
     R = None
-    if isinstance(rv, bool) or not isinstance(rv, (int, float)) or not math.isfinite(float(rv)):
-        ck.fail(base + ("R",), f"is {_kind(rv)}", "R > 0 (one input: a positive number)")
-    elif rv <= 0:
-        ck.fail(base + ("R",), f"is {rv:g}, not positive definite", "R > 0")
-    else:
-        R = float(rv)
-    u_min = ck.number(base + ("u_min",))
-    u_max = ck.number(base + ("u_max",))
-    u0 = ck.number(base + ("u_initial",))
+    if rv is not _MISSING:
+        r = rv
+        if isinstance(r, list) and len(r) == 1:  # [r] or [[r]]: a 1x1 matrix
+            r = r[0][0] if isinstance(r[0], list) and len(r[0]) == 1 else r[0]
+        if isinstance(rv, list) and not _is_number(r):
+            ck.fail(base + ("R",), f"is {_kind(rv)}, not a 1x1 matrix", "R > 0 (one input: a positive finite number)")
+        elif not _is_finite(r):
+            ck.fail(base + ("R",), f"is {_kind(r)}", "R > 0 (one input: a positive finite number)")
+        elif r <= 0:
+            ck.fail(base + ("R",), f"is {_num(r)}, not positive definite", "R > 0")
+        else:
+            R = _to_float(r)
+    u_min = ck.number(base + ("u_min",), what="a finite lower input limit")
+    u_max = ck.number(base + ("u_max",), what="a finite upper input limit")
+    u0 = ck.number(base + ("u_initial",), what="a finite initial input")
     if u_min is not None and u_max is not None and u_min >= u_max:
         ck.fail(base + ("u_max",), f"u_max = {u_max:g} is not above u_min = {u_min:g}", "u_min < u_max")
-        return None
-    if u0 is not None and u_min is not None and u_max is not None and not u_min <= u0 <= u_max:
+        ok = False
+    elif u0 is not None and u_min is not None and u_max is not None and not u_min <= u0 <= u_max:
         ck.fail(base + ("u_initial",), f"is {u0:g}, outside the limits", f"u_initial in [{u_min:g}, {u_max:g}]")
-        return None
-    if models is None or len(Qs) != len(models) or any(q is None for q in Qs) or None in (R, u_min, u_max, u0):
-        return None
-    if any(_psd_problem(q, strict=False) for q in Qs):
+        ok = False
+    if not ok or None in (R, u_min, u_max, u0) or len(Qs) != len(models or ()):
         return None
     return ControllerSpec(tuple(Qs), R, u_min, u_max, u0)  # type: ignore[arg-type]
 
@@ -590,25 +787,47 @@ def augmented_pair(m: PartialModel, T: float) -> tuple[np.ndarray, np.ndarray]:
     return A, B
 
 
-def _check_stabilisable(ck: _Checker, models: tuple[PartialModel, ...], T: float | None) -> None:
-    """PBH test of (A_ai, B_ai) for the modes on or outside the unit circle."""
-    if T is None:
-        return
+def _check_stabilisable(ck: _Checker, models: tuple[PartialModel, ...], T: float) -> None:
+    """PBH test of (A_ai, B_ai) for the modes on or outside the unit circle.
+
+    A_ai is block triangular, so its modes are those of A_i and the integrator's z = 1.
+    Each row of [A_ai - z I, B_ai] is scaled to unit size first (it keeps the rank and
+    makes the test independent of T and of the units of x_i and y).
+    """
     for i, m in enumerate(models):
-        A, B = augmented_pair(m, T)
-        for lam in np.linalg.eigvals(A):
-            if abs(lam) >= 1.0 - 1e-9:
+        p = ("partial_models", i)
+        with np.errstate(all="ignore"):
+            A, B = augmented_pair(m, T)
+            if not (np.all(np.isfinite(A)) and np.all(np.isfinite(B))):
+                ck.fail(p, f"the augmented pair (A_a{i}, B_a{i}) overflows (T C_i A_i is not finite)",
+                        "entries of A_i, B_i, C_i and T of moderate size")
+                continue
+            try:
+                modes = list(np.linalg.eigvals(m.A)) + [1.0]
+            except np.linalg.LinAlgError:
+                ck.fail(p + ("A",), "has eigenvalues that cannot be computed", "a matrix of moderate entries")
+                continue
+            for lam in modes:
+                if not np.isfinite(lam):
+                    ck.fail(p + ("A",), "has eigenvalues that are not finite", "a matrix of moderate entries")
+                    break
+                if abs(lam) < 1.0 - 1e-9:
+                    continue
                 M = np.hstack([A - lam * np.eye(m.n + 1), B[:, None]])
-                if np.linalg.matrix_rank(M, tol=1e-9 * max(1.0, np.abs(M).max())) < m.n + 1:
-                    ck.fail(("partial_models", i),
-                            f"the augmented pair (A_a{i}, B_a{i}) cannot be stabilised (mode {lam:.4g} "
+                scale = np.abs(M).max(axis=1, keepdims=True)
+                M = M / np.where(scale > 0, scale, 1.0)
+                if np.linalg.matrix_rank(M, tol=1e-9) < m.n + 1:
+                    z = f"{lam.real:.4g}" if abs(complex(lam).imag) < 1e-12 else f"{complex(lam):.4g}"
+                    ck.fail(p, f"the augmented pair (A_a{i}, B_a{i}) cannot be stabilised (mode z = {z} "
                             "is not reachable; at z = 1 this means zero DC gain C_i (I - A_i)^-1 B_i = 0)",
-                            "a stabilisable augmented pair")
+                            "a stabilisable augmented pair (nonzero DC gain, unstable modes reachable)")
                     break
 
 
 def _read_scenarios(ck: _Checker, models: tuple[PartialModel, ...] | None) -> tuple[Scenario, ...] | None:
     value = ck.get(("scenarios",))
+    if value is None or value is _MISSING:  # 'scenarios:' with nothing under it: no scenario
+        return ()
     if not isinstance(value, list):
         ck.fail(("scenarios",), f"is {_kind(value)}", "a list of scenarios")
         return None
@@ -617,31 +836,42 @@ def _read_scenarios(ck: _Checker, models: tuple[PartialModel, ...] | None) -> tu
     ok = True
     for i in range(len(value)):
         p = ("scenarios", i)
-        if not ck.keys(p, ("scenarios", "*")):
+        sc = ck.section(p, ("scenarios", "*"))
+        if sc is None:
             ok = False
             continue
-        sc = ck.get(p)
-        name = sc["name"]
-        if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z0-9_][A-Za-z0-9_.-]*", name):
-            ck.fail(p + ("name",), f"is {_kind(name)}", "a scenario name of letters, digits, '_', '-', '.'")
-            ok = False
+        good = ck.complete(p, ("scenarios", "*"))
+        name = sc.get("name", _MISSING)
+        if name is _MISSING:
+            pass
+        elif not isinstance(name, str) or not re.fullmatch(r"[A-Za-z0-9_][A-Za-z0-9_.\-]*", name) \
+                or len(name) > 64:
+            ck.fail(p + ("name",), f"is {_kind(name)}",
+                    "a scenario name of at most 64 letters, digits, '_', '-', '.' (not starting with '-' or '.')")
+            good = False
         elif name in names:
             ck.fail(p + ("name",), f"duplicates scenario name '{name}'", "unique scenario names")
-            ok = False
+            good = False
         else:
             names.add(name)
-        steps = ck.integer(p + ("steps",), low=1, high=MAX_STEPS, what=f"an integer number of steps in [1, {MAX_STEPS}]")
+        if "description" in sc:
+            ck.string(p + ("description",), "a one-line description (a string)")
+        steps = ck.integer(p + ("steps",), low=1, high=MAX_STEPS,
+                           what=f"an integer number of steps in [1, {MAX_STEPS}]")
         ref = _read_reference(ck, p + ("reference",), steps)
-        fault = _read_fault(ck, p + ("fault",), steps) if "fault" in sc and sc["fault"] is not None else None
-        if "fault" in sc and sc["fault"] is not None and fault is None:
-            ok = False
+        fault = None
+        if sc.get("fault") is not None:
+            fault = _read_fault(ck, p + ("fault",), steps)
+            good = good and fault is not None
         noise = ck.number(p + ("noise_std",), low=0.0, what="a noise standard deviation >= 0") \
             if "noise_std" in sc else 0.0
-        seed = ck.integer(p + ("seed",), low=0, high=2**32 - 1, what="an integer seed >= 0") if "seed" in sc else 0
-        x0 = _read_x0(ck, p + ("x0",), models) if "x0" in sc else None
-        if "x0" in sc and x0 is None:
-            ok = False
-        if None in (steps, ref, noise, seed) or not ok:
+        seed = ck.integer(p + ("seed",), low=0, high=2**32 - 1, what="an integer seed in [0, 2^32 - 1]") \
+            if "seed" in sc else 0
+        x0 = None
+        if "x0" in sc:
+            x0 = _read_x0(ck, p + ("x0",), models)
+            good = good and x0 is not None
+        if None in (steps, ref, noise, seed) or not good:
             ok = False
             continue
         out.append(Scenario(name, steps, ref, fault, noise, seed, x0))  # type: ignore[arg-type]
@@ -650,9 +880,12 @@ def _read_scenarios(ck: _Checker, models: tuple[PartialModel, ...] | None) -> tu
 
 def _read_reference(ck: _Checker, p: tuple[Any, ...], steps: int | None) -> tuple[tuple[int, float], ...] | None:
     value = ck.get(p)
+    if value is _MISSING:
+        return None
     what = "a list of [k_start, y_c] pairs with increasing k_start, the first at k = 0"
-    if isinstance(value, (int, float)) and not isinstance(value, bool):
-        value = [[0, value]]
+    if _is_number(value):  # a constant reference
+        y = ck.number(p, what="a finite reference value y_c")
+        return None if y is None else ((0, y),)
     if not isinstance(value, list) or not value:
         ck.fail(p, f"is {_kind(value)}", what)
         return None
@@ -662,44 +895,57 @@ def _read_reference(ck: _Checker, p: tuple[Any, ...], steps: int | None) -> tupl
             ck.fail(p + (j,), f"is {_kind(entry)}", "a pair [k_start, y_c]")
             return None
         k = ck.integer(p + (j, 0), low=0, high=MAX_STEPS, what="an integer sample index k_start >= 0")
-        y = ck.number(p + (j, 1))
+        y = ck.number(p + (j, 1), what="a finite reference value y_c")
         if k is None or y is None:
             return None
         if steps is not None and k >= steps:
             ck.fail(p + (j, 0), f"k_start = {k} is outside the run of {steps} steps", f"k_start < {steps}")
             return None
-        if (j == 0 and k != 0) or (out and k <= out[-1][0]):
-            ck.fail(p + (j, 0), f"k_start = {k} is out of order", what)
+        if j == 0 and k != 0:
+            ck.fail(p + (j, 0), f"k_start = {k}: the reference does not start at k = 0", what)
+            return None
+        if out and k <= out[-1][0]:
+            ck.fail(p + (j, 0), f"k_start = {k} is out of order (after k_start = {out[-1][0]})", what)
             return None
         out.append((k, y))
     return tuple(out)
 
 
 def _read_fault(ck: _Checker, p: tuple[Any, ...], steps: int | None) -> FaultSignal | None:
-    if not ck.keys(p, ("scenarios", "*", "fault")):
+    d = ck.section(p, ("scenarios", "*", "fault"))
+    if d is None:
         return None
-    d = ck.get(p)
-    shape = d["shape"]
-    if shape not in FAULT_SHAPES:
-        close = difflib.get_close_matches(str(shape), FAULT_SHAPES, n=1)
+    ok = ck.complete(p, ("scenarios", "*", "fault"))
+    shape = d.get("shape", _MISSING)
+    if shape is not _MISSING and shape not in FAULT_SHAPES:
+        close = difflib.get_close_matches(shape, FAULT_SHAPES, n=1) if isinstance(shape, str) else []
         hint = f" (did you mean '{close[0]}'?)" if close else ""
-        ck.fail(p + ("shape",), f"unknown fault shape {_kind(shape)}{hint}", " | ".join(FAULT_SHAPES))
-        return None
+        ck.fail(p + ("shape",), f"is {_kind(shape)}, an unknown fault shape{hint}", " | ".join(FAULT_SHAPES))
+        ok = False
+    elif shape in FAULT_SHAPES:
+        for key in ("duration", "period", "duty"):
+            if key in d and key not in _SHAPE_PARAMS[shape]:
+                uses = ", ".join(sorted(_SHAPE_PARAMS[shape])) or "no parameter"
+                ck.fail(p + (key,), f"'{key}' does not apply to a {shape} fault",
+                        f"for a {shape} fault: {uses} besides shape, start, magnitude, stop", at_key=True)
+                ok = False
     hi = (steps - 1) if steps else MAX_STEPS
     start = ck.integer(p + ("start",), low=0, high=hi, what=f"a start sample inside the run, in [0, {hi}]")
-    mag = ck.number(p + ("magnitude",))
+    mag = ck.number(p + ("magnitude",), what="a finite fault magnitude")
     kw: dict[str, Any] = {}
     if "stop" in d:
         kw["stop"] = ck.integer(p + ("stop",), low=(start or 0) + 1, high=MAX_STEPS,
-                                what="a stop sample after the start")
+                                what=f"a stop sample after the start, in [{(start or 0) + 1}, {MAX_STEPS}]")
     if "duration" in d:
-        kw["duration"] = ck.integer(p + ("duration",), low=1, high=MAX_STEPS, what="a ramp duration >= 1 sample")
+        kw["duration"] = ck.integer(p + ("duration",), low=1, high=MAX_STEPS,
+                                    what=f"a ramp duration in [1, {MAX_STEPS}] samples")
     if "period" in d:
-        kw["period"] = ck.number(p + ("period",), low=0.0, low_open=True, what="a period > 0 samples")
+        kw["period"] = ck.number(p + ("period",), low=0.0, low_open=True, high=float(MAX_STEPS),
+                                 what=f"a period in (0, {MAX_STEPS}] samples")
     if "duty" in d:
         kw["duty"] = ck.number(p + ("duty",), low=0.0, high=1.0, low_open=True, high_open=True,
                                what="a duty cycle in (0, 1)")
-    if start is None or mag is None or any(v is None for v in kw.values()):
+    if not ok or start is None or mag is None or any(v is None for v in kw.values()):
         return None
     return FaultSignal(shape, start, mag, **kw)
 
@@ -713,13 +959,18 @@ def _read_x0(ck: _Checker, p: tuple[Any, ...], models: tuple[PartialModel, ...] 
         ck.fail(p, f"is {_kind(value)}", what)
         return None
     out = []
+    ok = True
     for i, m in enumerate(models):
         row = value[i]
+        if _is_number(row) and m.n == 1:
+            row = [row]
         if not isinstance(row, list) or len(row) != m.n:
-            ck.fail(p + (i,), f"is {_kind(row)}", f"{m.n} initial states of partial model {i}")
-            return None
-        vals = [ck.number(p + (i, j)) for j in range(m.n)]
+            ck.fail(p + (i,), f"is {_kind(row)}", f"{_plural(m.n, 'initial state')} of partial model {i}")
+            ok = False
+            continue
+        vals = [ck.number(p + (i, j), what="a finite initial state") for j in range(m.n)]
         if None in vals:
-            return None
+            ok = False
+            continue
         out.append(np.array(vals, dtype=float))
-    return tuple(out)
+    return tuple(out) if ok else None
