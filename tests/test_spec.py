@@ -749,3 +749,17 @@ def test_fuzz_only_spec_or_spec_error(text):
         assert [(p.line, p.col) for p in err.problems] == sorted((p.line, p.col) for p in err.problems)
     else:
         assert isinstance(spec, Spec)
+
+
+# --------------------------------------------------------------------------- documentation
+
+def test_docs_cover_every_key_and_limit():
+    from mmdesign.spec import _SCHEMA, FAULT_SHAPES
+
+    doc = (Path(__file__).resolve().parent.parent / "docs" / "spec.md").read_text()
+    keys = {k for req, opt in _SCHEMA.values() for k in req | opt}
+    missing = sorted(k for k in keys | set(FAULT_SHAPES) if f"`{k}`" not in doc)
+    assert not missing, f"docs/spec.md does not document {missing}"
+    for name, value in [("MAX_MODELS", MAX_MODELS), ("MAX_ORDER", MAX_ORDER), ("MAX_NAME", MAX_NAME)]:
+        assert f"`{name}` = {value}" in doc or f"| `{name}` | {value} |" in doc
+    assert f"{MAX_STEPS:,}".replace(",", " ") in doc
