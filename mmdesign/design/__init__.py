@@ -12,8 +12,9 @@ from ..spec import Spec
 from .certificate import Certificate, certify
 from .lq import LqGain, design_bank
 from .uimo import ObserverGains, bound_explanation, largest_feasible, solve_lmi, solve_structured
+from .uimo_fast import solve_lmi_reduced
 
-SOLVERS = {"lmi": solve_lmi, "structured": solve_structured}
+SOLVERS = {"lmi": solve_lmi, "structured": solve_structured, "lmi_reduced": solve_lmi_reduced}
 
 
 @dataclass(frozen=True)

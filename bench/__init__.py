@@ -1,0 +1,1 @@
+"""Benchmarks of mmdesign against their peers (``make bench``; see bench/run.py)."""
