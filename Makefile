@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 SPECS := $(filter-out specs/reactor_plant.yaml,$(wildcard specs/*.yaml))
 
-.PHONY: all venv generate test bench firmware plots clean
+.PHONY: all venv generate test bench firmware plots campaign clean
 
 all: generate
 
@@ -29,6 +29,10 @@ test: $(STAMP)
 plots: $(STAMP)
 	$(PY) -m mmdesign simulate specs/numerical.yaml --scenario step_fault --out /tmp/mmdesign-numerical.csv --plot docs/numerical_step_fault.png
 	$(PY) -m mmdesign simulate specs/reactor.yaml --scenario step_fault --out /tmp/mmdesign-reactor.csv --plot docs/reactor_step_fault.png
+
+## campaign: the fault-scenario suite of both examples, docs/campaign.md with one plot per case
+campaign: $(STAMP)
+	$(PY) -m mmdesign campaign specs/numerical.yaml specs/reactor.yaml --out docs/campaign.md --plots docs/campaign
 
 ## firmware: cross-compile every generated controller for Cortex-M4F; size, stack, PIL report
 firmware: $(STAMP)

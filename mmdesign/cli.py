@@ -6,6 +6,7 @@ uncertified; 4 verification failed.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
@@ -120,6 +121,30 @@ def cmd_verify(args: argparse.Namespace) -> int:
     return 0 if report.ok else 4
 
 
+def cmd_campaign(args: argparse.Namespace) -> int:
+    from .campaign import report_markdown, run_campaign
+    from .outputs import atomic_file
+
+    results = []
+    plots = Path(args.plots) if args.plots else None
+    for path in args.spec:
+        d = _design(_spec(path))
+        results += run_campaign(d, plots)
+    out = Path(args.out)
+    prefix = None
+    if plots is not None:
+        prefix = Path(os.path.relpath(plots, out.parent)).as_posix()
+    text = report_markdown(results, prefix)
+    with atomic_file(out) as tmp:
+        tmp.write_text(text + "\n")
+    worse = [r for r in results if r.rms_ftc > r.rms_nominal]
+    for r in results:
+        print(f"{r.spec:>12} {r.case:<26} RMS ftc {r.rms_ftc:.3g}  no ftc {r.rms_nominal:.3g}  "
+              f"peak {r.peak_ftc:.3g} / {r.peak_nominal:.3g}  f-hat RMS {r.f_hat_rms:.3g}  switches {r.switches}")
+    print(f"wrote {out}" + (f"; compensation worse in {len(worse)} case(s)" if worse else ""))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     from . import __version__
 
@@ -148,6 +173,11 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--no-verify", action="store_true", help="skip the closed-loop verification")
     c.add_argument("--precision", choices=("double", "float"), help="override the spec's precision")
     c.set_defaults(func=cmd_generate)
+    c = sub.add_parser("campaign", help="fault-scenario campaign with and without compensation")
+    c.add_argument("spec", nargs="+")
+    c.add_argument("--out", metavar="FILE.md", default="docs/campaign.md")
+    c.add_argument("--plots", metavar="DIR", help="one PNG per case in DIR")
+    c.set_defaults(func=cmd_campaign)
     c = sub.add_parser("verify", help="C against the Python reference on every scenario (exit 4 on mismatch)")
     c.add_argument("spec")
     c.add_argument("--precision", choices=("double", "float"), help="override the spec's precision")
