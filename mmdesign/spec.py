@@ -279,11 +279,9 @@ def _kind(value: Any) -> str:
     if isinstance(value, str):
         text = value if len(value) <= 40 else value[:37] + "..."
         return f"a string ('{_oneline(text)}')"
-    if isinstance(value, float) and not math.isfinite(value):
-        return _num(value)
     if isinstance(value, (int, float)):
-        return f"the number {_num(value)}" if not (isinstance(value, int) and value.bit_length() > 64) \
-            else _num(value)
+        text = _num(value)
+        return text if text[0].isalpha() else f"the number {text}"  # "infinite", "an integer of 400 digits"
     if isinstance(value, list):
         return f"a list of {_plural(len(value), 'entry', 'entries')}"
     if isinstance(value, dict):
@@ -655,6 +653,11 @@ def _read_activation(ck: _Checker, models: tuple[PartialModel, ...] | None) -> A
                     f"{len(models)} centers, one per partial model")
             ok = False
     sigma = ck.number(base + ("sigma",), low=0.0, low_open=True, what="a dispersion sigma > 0")
+    if sigma is not None and not (0.0 < sigma * sigma < math.inf and sigma * sigma >= 2.2250738585072014e-308):
+        # (nu - c)^2 / sigma^2 in (3) would divide by zero or infinity
+        ck.fail(base + ("sigma",), f"is {_num(sigma)}, whose square is not a normal float",
+                "a dispersion sigma in [1e-154, 1e154]")
+        sigma = None
     if not ok or sigma is None:
         return None
     return Activation("u", tuple(cs), sigma)

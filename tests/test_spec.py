@@ -411,6 +411,11 @@ def test_sigma_not_positive(value):
     expect(mutate("  sigma: 0.5", f"  sigma: {value}"), "activation.sigma", 13, "sigma > 0", col=10)
 
 
+@pytest.mark.parametrize("value", ["1e-200", "1e200"])
+def test_sigma_whose_square_is_not_a_normal_float(value):
+    expect(mutate("  sigma: 0.5", f"  sigma: {value}"), "activation.sigma", 13, "[1e-154, 1e154]", col=10)
+
+
 def test_variable_must_be_u():
     expect(mutate("  variable: u", "  variable: y"), "activation.variable", 11, "'u'", col=13)
 
