@@ -1,0 +1,75 @@
+"""The controller under bad conditions (issue 5): actuator limits, bad measurements, extreme inputs."""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from mmdesign.reference import STATUS_INPUT_INVALID, STATUS_INTEGRATOR_HELD, STATUS_SATURATED, simulate
+
+from .conftest import SHIPPED
+
+
+def _settle(y: np.ndarray, target: float, start: int, band: float) -> int:
+    """Samples after ``start`` until |y - target| stays within ``band``."""
+    bad = np.nonzero(np.abs(y[start:] - target) > band)[0]
+    return int(bad[-1] + 1) if len(bad) else 0
+
+
+def test_integrator_does_not_wind_up_at_the_actuator_limit(specs, designs):
+    """The reference asks 0.6 where u_max = 1 gives at most 0.427; then 0.2, reachable again."""
+    d = designs["numerical"]
+    base = specs["numerical"].scenario("step_fault")
+    unreachable = dataclasses.replace(base, name="windup", steps=700, fault=None,
+                                      reference=((0, 0.2), (100, 0.6), (400, 0.2)))
+    # the same step down from just below the largest reachable output (0.427)
+    reachable = dataclasses.replace(unreachable, reference=((0, 0.2), (100, 0.42), (400, 0.2)))
+    tr = simulate(d, unreachable)
+    assert np.all(tr.u <= 1.0) and np.all(tr.u >= 0.0)
+    sat = tr.status[150:400]
+    assert np.all(sat & STATUS_SATURATED) and np.all(sat & STATUS_INTEGRATOR_HELD)
+    ref = simulate(d, reachable)
+    band = 0.02 * 0.2
+    rec, normal = _settle(tr.y_true, 0.2, 400, band), _settle(ref.y_true, 0.2, 400, band)
+    print(f"recovery after the unreachable reference: {rec} samples; after a reachable one: {normal}")
+    # without anti-windup the integrator would have gathered T * 300 * 0.17 = 52 and needed hundreds
+    assert rec <= normal + 10
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_no_output_is_ever_nan_with_bad_measurements(specs, designs, name):
+    """NaN and inf measurements in the middle of a run: u holds, nothing becomes NaN, the run goes on."""
+    from mmdesign.reference import controller_step, initial_state
+
+    d = designs[name]
+    step = controller_step(d)
+    s = initial_state(d)
+    rng = np.random.default_rng(0)
+    ref = specs[name].scenarios[0].reference_signal()
+    u_prev = d.spec.controller.u_initial
+    for k in range(300):
+        y = float(rng.normal(ref[k], 0.01 * abs(ref[k]) + 1e-3))
+        if k % 17 == 5:
+            y = [np.nan, np.inf, -np.inf][k % 3]
+        out = step(s, y, ref[k], 1.0)
+        vals = [np.array(o, dtype=float) for o in out]
+        assert all(np.all(np.isfinite(v)) for v in vals), k
+        if not np.isfinite(y):
+            assert float(out[1]) == u_prev and int(out[4]) == STATUS_INPUT_INVALID
+        s, u_prev = vals[0].ravel(), float(out[1])
+
+
+def test_activations_do_not_break_far_outside_the_centers(specs, designs):
+    """u(k-1) far beyond the centers (sigma small): every plain exponential underflows."""
+    d = designs["numerical"]
+    text_spec = dataclasses.replace(d.spec, activation=dataclasses.replace(d.spec.activation, sigma=1e-3))
+    from mmdesign.design import design
+
+    d2 = design(text_spec)
+    sc = dataclasses.replace(d.spec.scenarios[0], steps=200)
+    tr = simulate(d2, sc)
+    c = np.array(d2.spec.activation.centers)
+    plain = np.exp(-((tr.u[:, None] - c[None, :]) ** 2) / 1e-6).sum(axis=1)
+    assert np.any(plain == 0.0)  # the run visits points where the plain normalisation is 0/0
+    assert np.all(np.isfinite(tr.u)) and np.all(np.isfinite(tr.f_hat)) and np.all(np.isfinite(tr.y_true))
