@@ -80,6 +80,7 @@ def context(d: Design, precision: str | None = None) -> dict:
         "F": mm.F, "T": mm.T, "sigma2": mm.sigma * mm.sigma,
         "u_min": ctrl.u_min, "u_max": ctrl.u_max, "u_initial": ctrl.u_initial,
         "decay": float(np.exp(-sup.delta)), "zeta": sup.zeta, "beta": sup.beta,
+        "keep": 1.0 - sup.hysteresis, "dwell": int(sup.dwell),
         "compensation": spec.compensation != "off",
         "T_text": f"{mm.T:g}", "alpha_text": f"{g.alpha:.6g}", "u_initial_text": f"{ctrl.u_initial:g}",
         "ops": operation_count(d), "certificate": d.certificate.as_dict(),

@@ -7,7 +7,9 @@ reproduce sample by sample. One call is one sample k (docs/method.md, "timing"):
 2. y~(k) = y(k) - F f-hat(k) (compensation on) or y(k) (off) ........... eqs. (47)-(49)
 3. e(k) = e(k-1) + T (y_c(k) - y~(k)), shared by the bank ............ eqs. (4), (48)
 4. u_i(k) = -k_xi x-hat_i(k) - k_ei e(k) for every controller i ....... eqs. (6), (46)
-5. active(k) = argmin_i J_i(k-1); u(k) = sat(u_active(k)); the increment of
+5. active(k): the argmin of J(k-1) if its J is below (1 - hysteresis) times the
+   current one's and the current one has dwelt long enough, else active(k-1);
+   u(k) = sat(u_active(k)); the increment of
    step 3 is skipped when the active law without it is already beyond a limit
    and the increment pushes it further (conditional integration, anti-windup)
 6. e_pi(k) = y~(k) - y-hat_ci(k) with the fictitious reference (51); J_i(k) by (50)
@@ -62,23 +64,29 @@ class StateLayout:
         return self.n + 4
 
     @property
+    def since(self) -> int:
+        return self.n + 5
+
+    @property
     def S(self) -> slice:
-        return slice(self.n + 5, self.n + 5 + self.Nm)
+        return slice(self.n + 6, self.n + 6 + self.Nm)
 
     @property
     def J(self) -> slice:
-        return slice(self.n + 5 + self.Nm, self.n + 5 + 2 * self.Nm)
+        return slice(self.n + 6 + self.Nm, self.n + 6 + 2 * self.Nm)
 
     @property
     def size(self) -> int:
-        return self.n + 5 + 2 * self.Nm
+        return self.n + 6 + 2 * self.Nm
 
 
 def initial_state(d: Design) -> np.ndarray:
-    """State at k = 0: z(0) = 0, e(-1) = 0, u(-1) = u_initial, J(-1) = 0."""
+    """State at k = 0: z(0) = 0, e(-1) = 0, u(-1) = u_initial, J(-1) = 0, controller 0 applied
+    and free to switch (its dwell counter full)."""
     lay = StateLayout(d.mm.n, d.mm.Nm)
     s = np.zeros(lay.size)
     s[lay.u_prev] = d.spec.controller.u_initial
+    s[lay.since] = d.spec.supervisor.dwell
     return s
 
 
@@ -105,13 +113,24 @@ def controller_step(d: Design) -> ca.Function:
     e_new = e_prev + delta_e  # eqs. (4), (48)
     u_i = [-ca.dot(ca.DM(g.k_x), xhat[blk]) - g.k_e * e_new for g, blk in zip(d.bank, mm.blocks)]  # (46)
 
-    best, idx, u_sel, ke_sel = J_prev[0], ca.SX(0), u_i[0], ca.SX(d.bank[0].k_e)
+    best, cand = J_prev[0], ca.SX(0)
     for i in range(1, Nm):  # argmin of J(k-1), the first minimum on ties
         c = J_prev[i] < best
         best = ca.if_else(c, J_prev[i], best)
-        idx = ca.if_else(c, i, idx)
-        u_sel = ca.if_else(c, u_i[i], u_sel)
-        ke_sel = ca.if_else(c, d.bank[i].k_e, ke_sel)
+        cand = ca.if_else(c, i, cand)
+    # switch to the argmin only if clearly better (hysteresis) and after the minimum dwell
+    a_prev, since = s[lay.active], s[lay.since]
+    J_active = J_prev[0]
+    for i in range(1, Nm):
+        J_active = ca.if_else(a_prev == i, J_prev[i], J_active)
+    switch = ca.logic_and(ca.logic_and(cand != a_prev, best < (1.0 - sup.hysteresis) * J_active),
+                          since >= sup.dwell)
+    idx = ca.if_else(switch, cand, a_prev)
+    since_next = ca.if_else(switch, 1.0, ca.fmin(since + 1.0, float(sup.dwell)))
+    u_sel, ke_sel = u_i[0], ca.SX(d.bank[0].k_e)
+    for i in range(1, Nm):
+        u_sel = ca.if_else(idx == i, u_i[i], u_sel)
+        ke_sel = ca.if_else(idx == i, d.bank[i].k_e, ke_sel)
     u_sel_held = u_sel + ke_sel * delta_e  # the same law with e(k) = e(k-1)
     # conditional integration: skip the increment when the law without it is already beyond a
     # limit and the increment pushes it further
@@ -140,7 +159,7 @@ def controller_step(d: Design) -> ca.Function:
     L = Kbar - ca.mtimes(N, E)
     z_next = ca.mtimes(N, z) + G * u + L * y  # eq. (14)
 
-    s_next = ca.vertcat(z_next, e, u, f_hat, idx, S_new, J_new)
+    s_next = ca.vertcat(z_next, e, u, f_hat, idx, since_next, S_new, J_new)
     status = saturated * STATUS_SATURATED + windup * STATUS_INTEGRATOR_HELD
 
     valid = ca.logic_and(ca.fabs(y) < ca.inf, ca.fabs(yc) < ca.inf)

@@ -84,6 +84,8 @@ class SupervisorSpec:
     zeta: float
     beta: float
     delta: float
+    hysteresis: float = 0.0  # switch only if J_candidate < (1 - hysteresis) J_active
+    dwell: int = 0  # samples a controller stays applied before another switch
 
 
 @dataclass(frozen=True)
@@ -190,7 +192,7 @@ _SCHEMA: dict[tuple[str, ...], tuple[set[str], set[str]]] = {
     ("fault",): ({"F"}, set()),
     ("observer",): ({"decay_rate"}, {"synthesis"}),
     ("controller",): ({"Q", "R", "u_min", "u_max", "u_initial"}, set()),
-    ("supervisor",): ({"zeta", "beta", "delta"}, set()),
+    ("supervisor",): ({"zeta", "beta", "delta"}, {"hysteresis", "dwell"}),
     ("scenarios", "*"): ({"name", "steps", "reference"}, {"fault", "noise_std", "seed", "x0", "description"}),
     ("scenarios", "*", "fault"): ({"shape", "start", "magnitude"}, {"stop", "duration", "period", "duty"}),
 }
@@ -517,6 +519,12 @@ def _read_spec(ck: _Checker, file: str, sha256: str) -> Spec | None:
     if ck.section(("supervisor",), ("supervisor",)) is not None:
         vals = [ck.number(("supervisor", k), low=0.0, low_open=True, what=f"{k} > 0")
                 for k in ("zeta", "beta", "delta")]
+        sup = ck.get(("supervisor",))
+        hyst = ck.number(("supervisor", "hysteresis"), low=0.0, high=1.0, high_open=True,
+                         what="a relative hysteresis in [0, 1)") if "hysteresis" in sup else 0.0
+        dwell = ck.integer(("supervisor", "dwell"), low=0, high=MAX_STEPS,
+                           what="a minimum dwell time >= 0 samples") if "dwell" in sup else 0
+        vals += [hyst, dwell]
         supervisor = SupervisorSpec(*vals) if None not in vals else None  # type: ignore[arg-type]
     scenarios = _read_scenarios(ck, models) if "scenarios" in d else ()
     parts = (name, T, models, activation, F, observer, controller, supervisor, scenarios, precision, compensation)

@@ -30,9 +30,16 @@ ALIAS_ALLOWANCE = 10_000
 
 
 class _Loader(yaml.SafeLoader):
-    """The safe loader, reading ``1e-6`` as a float too (YAML 1.1 wants ``1.0e-6``)."""
+    """The safe loader with two YAML 1.2 readings: ``1e-6`` is a float (YAML 1.1 wants ``1.0e-6``),
+    and only true/false are booleans, so ``compensation: off`` stays the string 'off'."""
 
 
+_Loader.yaml_implicit_resolvers = {
+    first: [(tag, rx) for tag, rx in resolvers if tag != "tag:yaml.org,2002:bool"]
+    for first, resolvers in yaml.SafeLoader.yaml_implicit_resolvers.items()
+}
+_Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:bool", re.compile(r"^(?:true|True|TRUE|false|False|FALSE)$"), list("tTfF"))
 _Loader.add_implicit_resolver(
     "tag:yaml.org,2002:float",
     re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),

@@ -73,3 +73,52 @@ def test_activations_do_not_break_far_outside_the_centers(specs, designs):
     plain = np.exp(-((tr.u[:, None] - c[None, :]) ** 2) / 1e-6).sum(axis=1)
     assert np.any(plain == 0.0)  # the run visits points where the plain normalisation is 0/0
     assert np.all(np.isfinite(tr.u)) and np.all(np.isfinite(tr.f_hat)) and np.all(np.isfinite(tr.y_true))
+
+
+CHATTER = """name: chatter
+sampling_time: 1.0
+partial_models:
+  - {A: [[0.8]], B: [[0.2]], C: [[1.0]]}
+  - {A: [[0.8]], B: [[0.2001]], C: [[1.0]]}
+activation: {variable: u, centers: [0.4, 0.6], sigma: 0.3}
+fault: {F: 1.0}
+compensation: off
+observer: {decay_rate: 0.1}
+controller: {Q: {state: 1.0, integral: 0.1}, R: 1.0, u_min: -2.0, u_max: 2.0, u_initial: 0.0}
+supervisor: {zeta: 1.0, beta: 1.0, delta: 2.0SUPERVISOR}
+scenarios:
+  - {name: run, steps: 600, reference: [[0, 0.5]], noise_std: 0.02, seed: 4}
+"""
+
+
+def _chatter_design(extra: str):
+    from mmdesign.design import design
+    from mmdesign.spec import parse_spec
+
+    return design(parse_spec(CHATTER.replace("SUPERVISOR", extra), "chatter.yaml"))
+
+
+def test_hysteresis_and_dwell_remove_chattering():
+    """Two near-identical partial models under noise: the plain argmin of (50) switches every few
+    samples; hysteresis and a minimum dwell time make the switching rare."""
+    runs = {}
+    for label, extra in (("plain", ""), ("hysteresis", ", hysteresis: 0.2"), ("dwell", ", dwell: 20"),
+                         ("both", ", hysteresis: 0.2, dwell: 20")):
+        d = _chatter_design(extra)
+        tr = simulate(d, d.spec.scenarios[0], ftc=False)
+        runs[label] = np.nonzero(np.diff(tr.active))[0]
+        print(label, "switches", len(runs[label]))
+    plain = runs["plain"]
+    assert len(plain) >= 100 and np.median(np.diff(plain)) <= 3  # chattering
+    assert len(runs["hysteresis"]) <= len(plain) / 5
+    assert len(runs["dwell"]) <= len(plain) / 5 and np.min(np.diff(runs["dwell"])) >= 20
+    assert len(runs["both"]) <= 20 and np.min(np.diff(runs["both"])) >= 20
+
+
+def test_c_switching_with_hysteresis_and_dwell_matches_python():
+    from mmdesign.verify import verify_design
+
+    report = verify_design(_chatter_design(", hysteresis: 0.2, dwell: 20"))
+    assert report.ok, report.text()
+    report = verify_design(_chatter_design(""))  # the chattering case too: active identical at every sample
+    assert report.ok, report.text()

@@ -49,6 +49,8 @@ static const numerical_real_t NUMERICAL_U_INITIAL = 0.0;
 static const numerical_real_t NUMERICAL_DECAY = 0.90483741803595952;  /* exp(-delta), eq. (50) */
 static const numerical_real_t NUMERICAL_ZETA = 1.0;
 static const numerical_real_t NUMERICAL_BETA = 1.0;
+static const numerical_real_t NUMERICAL_KEEP = 1.0;  /* 1 - hysteresis: switch if J_c < KEEP J_active */
+static const unsigned int NUMERICAL_DWELL = 0u;  /* minimum dwell time, samples */
 static const numerical_real_t NUMERICAL_ZERO = 0.0;
 
 /* ---------------------------------------------------------------- helpers */
@@ -127,6 +129,7 @@ void numerical_init(numerical_state_t *s)
     s->u_prev = NUMERICAL_U_INITIAL;
     s->f_hat_prev = NUMERICAL_ZERO;
     s->active_prev = 0;
+    s->since_switch = NUMERICAL_DWELL;
     s->compensation = 1;
 }
 
@@ -158,6 +161,7 @@ void numerical_step(numerical_state_t *s, numerical_real_t y_meas, numerical_rea
     numerical_real_t y_now;
     numerical_real_t y_next;
     int windup;
+    int candidate;
     int active;
     unsigned int i;
 
@@ -193,14 +197,26 @@ void numerical_step(numerical_state_t *s, numerical_real_t y_meas, numerical_rea
     /* 4. Local laws u_i(k), eq. (46). */
     numerical_laws(xhat, e_new, out->u_i);
 
-    /* 5. Supervisor: the controller with the smallest J_i(k-1), eq. (50); first one on ties. */
+    /* 5. Supervisor: the candidate is the controller with the smallest J_i(k-1), eq. (50), the
+     * first one on ties; it is applied if its J is below KEEP times the current one's and the
+     * current one has been applied for at least DWELL samples. */
     best = s->J[0];
-    active = 0;
+    candidate = 0;
     for (i = 1u; i < NUMERICAL_NM; ++i) {
         if (s->J[i] < best) {
             best = s->J[i];
-            active = (int)i;
+            candidate = (int)i;
         }
+    }
+    /* an index outside the bank (a corrupted state) falls back to controller 0 */
+    active = ((s->active_prev >= 0) && (s->active_prev < (int)NUMERICAL_NM)) ? s->active_prev : 0;
+    if ((candidate != active) && (best < (NUMERICAL_KEEP * s->J[active])) && (s->since_switch >= NUMERICAL_DWELL)) {
+        active = candidate;
+        s->since_switch = 1u;
+    } else if (s->since_switch < NUMERICAL_DWELL) {
+        s->since_switch = s->since_switch + 1u;
+    } else {
+        /* dwell time reached: the counter stays saturated */
     }
     u_sel = out->u_i[active];
     ke_sel = NUMERICAL_KE[active];

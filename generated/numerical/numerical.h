@@ -39,6 +39,7 @@ typedef struct {
     numerical_real_t S[NUMERICAL_NM];   /* discounted sums of e_pi^2 up to k-1, eq. (50) */
     numerical_real_t J[NUMERICAL_NM];   /* criteria J_i(k-1), eq. (50) */
     int active_prev;                       /* controller applied at k-1 */
+    unsigned int since_switch;             /* samples it has been applied, saturated at the dwell time */
     int compensation;                      /* 1: fault-compensating laws (46)-(49); 0: nominal bank */
 } numerical_state_t;
 
