@@ -6,9 +6,16 @@ noise sequences. A signal passes when max_k |c - py| <= tol * scale, where scale
 the range of the Python signal, floored at 1e-3 of its channel's span (u: u_max -
 u_min; estimates: the output span) so that a signal that stays at zero is judged
 in its channel's units. ``active`` must be identical at every sample.
+
+Double builds are held to TOLERANCE = 1e-9 with no tie allowance. A float build
+(``precision="float"``) is held to :func:`float_tolerance` of the design, and a
+differing ``active`` is excused only at a sample k whose deciding criteria
+J_i(k-1) of the Python run are within the relative FLOAT_TIE_MARGIN; both come from
+the error analysis in docs/firmware.md.
 """
 from __future__ import annotations
 
+import ctypes
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -18,6 +25,38 @@ from .design import Design
 from .reference import Plant, Trajectory, simulate, simulate_with
 
 TOLERANCE = 1e-9
+
+UNIT_ROUNDOFF_FLOAT = 2.0 ** -24
+"""Unit roundoff of IEEE single precision, 5.96e-8."""
+FLOAT_TOLERANCE_CAP = 1e-4
+"""The largest float tolerance the firmware issue allows (relative to the signal range)."""
+FLOAT_ROUNDING_FACTOR = 16.0
+"""Per-sample rounding contributions, in units of u, times the safety factor (docs/firmware.md)."""
+FLOAT_TIE_MARGIN = 1e-3
+"""Relative tie margin on the criteria J_i for float builds (docs/firmware.md)."""
+
+
+def float_amplification(d: Design) -> float:
+    """kappa = 1 / (1 - rho*): how many samples a per-sample rounding error persists.
+
+    rho* is the slowest certified contraction of the loop: the observer error contracts by
+    sqrt(1 - 2 alpha) per sample in the X-norm (eq. (23)); each LQ closed loop
+    A_ai - B_ai K_i by its spectral radius. See docs/firmware.md.
+    """
+    rho = max([float(np.sqrt(1.0 - 2.0 * d.observer.alpha))] + [float(b.spectral_radius) for b in d.bank])
+    return 1.0 / (1.0 - rho)
+
+
+def float_tolerance(d: Design) -> float:
+    """Tolerance of a float build relative to the signal range: min(1e-4, 16 kappa u)."""
+    return min(FLOAT_TOLERANCE_CAP, FLOAT_ROUNDING_FACTOR * float_amplification(d) * UNIT_ROUNDOFF_FLOAT)
+
+
+def tolerances(d: Design, precision: str) -> tuple[float, float]:
+    """(tolerance, tie margin) of a build of ``precision``: (1e-9, 0) in double."""
+    if precision == "float":
+        return float_tolerance(d), FLOAT_TIE_MARGIN
+    return TOLERANCE, 0.0
 
 
 @dataclass(frozen=True)
@@ -38,10 +77,15 @@ class RunCheck:
     signals: list[SignalCheck]
     active_mismatches: int
     tolerance: float
+    tie_margin: float = 0.0
+    ties_excused: int = 0  # samples where active differs at a tie of J(k-1) (not counted as mismatches)
 
     @property
     def ok(self) -> bool:
         return self.active_mismatches == 0 and all(s.relative <= self.tolerance for s in self.signals)
+
+    def worst(self) -> SignalCheck:
+        return max(self.signals, key=lambda s: s.relative)
 
 
 @dataclass
@@ -63,44 +107,106 @@ class VerifyReport:
     def text(self) -> str:
         lines = [f"verify '{self.name}': C against the Python reference, tolerance {self.runs[0].tolerance:g} "
                  "relative to each signal's range" if self.runs else f"verify '{self.name}': no scenario to run"]
+        if self.runs and self.runs[0].tie_margin > 0:
+            lines[0] += f" (float build; active may differ only at ties of J within {self.runs[0].tie_margin:g})"
         for r in self.runs:
             worst = max(r.signals, key=lambda s: s.relative)
             lines.append(f"  {'PASS' if r.ok else 'FAIL'} {r.scenario} ({'ftc' if r.ftc else 'no ftc'}): "
                          + ", ".join(f"{s.signal} {s.max_abs:.3g}" for s in r.signals if not s.signal.startswith("xhat"))
                          + f", xhat max {max(s.max_abs for s in r.signals if s.signal.startswith('xhat')):.3g}"
                          + f"; worst relative {worst.relative:.3g} ({worst.signal}); active mismatches "
-                         + f"{r.active_mismatches}")
+                         + f"{r.active_mismatches}" + (f", ties excused {r.ties_excused}" if r.tie_margin > 0 else ""))
+        if self.runs and self.runs[0].tie_margin > 0:
+            worst = self.worst()
+            lines.append("  worst relative deviations: " + ", ".join(
+                f"{k} {worst[k]:.3g}" for k in ("u", "y_true", "f_hat") if k in worst)
+                + (f", xhat {max(v for k, v in worst.items() if k.startswith('xhat')):.3g}"
+                   if any(k.startswith("xhat") for k in worst) else "")
+                + f" (tolerance {self.runs[0].tolerance:.3g})")
         lines.append("verified" if self.ok else "VERIFICATION FAILED")
         return "\n".join(lines)
 
 
-def compare(py: Trajectory, c: Trajectory, d: Design, tolerance: float = TOLERANCE) -> RunCheck:
-    """Largest differences per signal between two runs of the same scenario."""
+def tie_samples(py: Trajectory, tie_margin: float) -> np.ndarray:
+    """Samples k whose supervisor decision is a tie: the two smallest J_i(k-1) of the Python
+    run differ by at most ``tie_margin`` times the larger of them (J(-1) = 0: k = 0 is a tie)."""
+    steps = len(py.active)
+    ties = np.zeros(steps, dtype=bool)
+    if tie_margin <= 0 or steps == 0:
+        return ties
+    J_prev = np.vstack([np.zeros((1, py.J.shape[1])), py.J[:-1]])
+    if J_prev.shape[1] < 2:
+        return ties
+    Js = np.sort(J_prev, axis=1)
+    ties[:] = (Js[:, 1] - Js[:, 0]) <= tie_margin * np.abs(Js[:, 1])
+    return ties
+
+
+SIGNALS = ("u", "f_hat", "y_true", "xhat")
+
+
+def compare(py: Trajectory, c: Trajectory, d: Design, tolerance: float = TOLERANCE, tie_margin: float = 0.0,
+            signals: tuple[str, ...] = SIGNALS) -> RunCheck:
+    """Largest differences per signal between two runs of the same scenario.
+
+    ``signals`` selects the compared channels (``"xhat"`` stands for every x-hat entry), for
+    runs that record only some (the PIL harness prints u, f_hat, active and y_true). With
+    ``tie_margin`` > 0, a differing ``active`` at a tie of J(k-1) (:func:`tie_samples`) is
+    counted in ``ties_excused`` instead of ``active_mismatches``.
+    """
     ctrl = d.spec.controller
     out_span = max(float(np.ptp(np.concatenate([py.y_true, py.y_ref]))), 1e-300)
     pairs = [("u", py.u, c.u, ctrl.u_max - ctrl.u_min), ("f_hat", py.f_hat, c.f_hat, out_span),
              ("y_true", py.y_true, c.y_true, out_span)]
-    pairs += [(f"xhat_{j}", py.xhat[:, j], c.xhat[:, j], out_span) for j in range(py.xhat.shape[1])]
+    pairs = [p for p in pairs if p[0] in signals]
+    if "xhat" in signals:
+        pairs += [(f"xhat_{j}", py.xhat[:, j], c.xhat[:, j], out_span) for j in range(py.xhat.shape[1])]
     checks = []
     for name, a, b, span in pairs:
         scale = max(float(np.ptp(a)), 1e-3 * span)
+        if len(a) != len(b):
+            checks.append(SignalCheck(name, float("inf"), scale))
+            continue
         diff = np.abs(a - b)
         max_abs = float(np.max(diff)) if np.all(np.isfinite(diff)) else float("inf")
         checks.append(SignalCheck(name, max_abs, scale))
+    if len(py.active) != len(c.active):
+        return RunCheck(py.meta.get("scenario", ""), bool(py.meta.get("ftc")), checks, len(py.active),
+                        tolerance, tie_margin)
+    differs = py.active != c.active
+    excused = differs & tie_samples(py, tie_margin)
     return RunCheck(py.meta.get("scenario", ""), bool(py.meta.get("ftc")), checks,
-                    int(np.sum(py.active != c.active)), tolerance)
+                    int(np.sum(differs & ~excused)), tolerance, tie_margin, int(np.sum(excused)))
+
+
+def build_precision(controller: CompiledController | None, d: Design, precision: str | None = None) -> str:
+    """The precision under test: explicit, else that of the compiled library, else the spec's."""
+    if precision:
+        return precision
+    if controller is not None:
+        return "float" if controller.lib.real is ctypes.c_float else "double"
+    return d.spec.precision
 
 
 def verify_design(d: Design, controller: CompiledController | None = None, plant: Plant | None = None,
-                  tolerance: float = TOLERANCE) -> VerifyReport:
-    """Run every scenario with and without compensation, C against Python."""
-    controller = controller or compiled_controller(d)
+                  tolerance: float | None = None, *, precision: str | None = None,
+                  tie_margin: float | None = None) -> VerifyReport:
+    """Run every scenario with and without compensation, C against Python.
+
+    The tolerance and the tie margin default to those of the build's precision
+    (:func:`tolerances`): 1e-9 and none in double, the documented float ones in float.
+    """
+    precision = build_precision(controller, d, precision)
+    controller = controller or compiled_controller(d, precision)
+    default_tol, default_tie = tolerances(d, precision)
+    tolerance = default_tol if tolerance is None else tolerance
+    tie_margin = default_tie if tie_margin is None else tie_margin
     report = VerifyReport(d.spec.name)
     for sc in d.spec.scenarios:
         for ftc in (True, False):
             py = simulate(d, sc, ftc=ftc, plant=plant)
             c = simulate_with(controller, d, sc, ftc=ftc, plant=plant)
-            report.runs.append(compare(py, c, d, tolerance))
+            report.runs.append(compare(py, c, d, tolerance, tie_margin))
     return report
 
 

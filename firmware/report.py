@@ -1,0 +1,232 @@
+"""``make firmware``: Cortex-M4F build, size, stack and PIL report of every shipped spec.
+
+For each spec (default: ``specs/*.yaml`` as the Makefile's SPECS) and each precision
+(double, float) this
+
+1. renders the controller and cross-compiles it with arm-none-eabi-gcc
+   (``-mcpu=cortex-m4 -mthumb -mfloat-abi=hard -mfpu=fpv4-sp-d16 -O2``, strict warnings,
+   ``-Wdouble-promotion -Werror``, ``-fstack-usage -fcallgraph-info=su``);
+2. prints flash (text + data) and RAM (data + bss) of the object (``arm-none-eabi-size``),
+   the worst-case stack of ``<name>_step`` from the .su/.ci files (every entry must be
+   ``static``), and the stack measured under QEMU with newlib's libm included;
+3. links the object alone with newlib and checks it for ``malloc``/``calloc``/``realloc``/
+   ``free`` and, in float, for ``__aeabi_d*`` soft-double helpers;
+4. runs the PIL harness of every scenario under QEMU and compares it with the Python
+   reference (:func:`mmdesign.verify.compare`, the tolerance of the precision);
+5. counts the host instructions per ``<name>_step`` with ``valgrind --tool=callgrind``
+   (first scenario, callees included);
+6. runs the host float verification (``mmdesign verify --precision float``).
+
+The figures are printed and written between the markers of ``docs/firmware.md``.
+Exit status 0 when every check passed, 1 when one failed, 2 when a tool is missing.
+"""
+from __future__ import annotations
+
+import argparse
+import shutil
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path[:0] = [str(ROOT), str(ROOT / "firmware")]  # this checkout's mmdesign, firmware/target.py
+
+import target  # noqa: E402  (firmware/target.py)
+
+from mmdesign.codegen import render  # noqa: E402
+from mmdesign.design import design  # noqa: E402
+from mmdesign.reference import simulate  # noqa: E402
+from mmdesign.spec import load_spec  # noqa: E402
+from mmdesign.verify import float_amplification, tolerances, verify_design  # noqa: E402
+
+PRECISIONS = ("double", "float")
+TOOLS = ("arm-none-eabi-gcc", "arm-none-eabi-size", "arm-none-eabi-nm", "qemu-system-arm", "gcc", "valgrind")
+BEGIN, END = "<!-- firmware-figures:begin (make firmware) -->", "<!-- firmware-figures:end -->"
+
+
+@dataclass
+class Row:
+    spec: str
+    precision: str
+    flash: int = 0
+    ram: int = 0
+    state_out: int = 0
+    stack_static: int = 0
+    stack_path: str = ""
+    stack_all_static: bool = False
+    stack_external: str = ""
+    stack_measured: int = 0
+    instructions: float = 0.0
+    pil_worst: float = 0.0
+    pil_worst_signal: str = ""
+    pil_tolerance: float = 0.0
+    pil_ok: bool = False
+    pil_active_mismatches: int = 0
+    pil_ties: int = 0
+    heap: list[str] = field(default_factory=list)
+    soft_double: list[str] = field(default_factory=list)
+    problems: list[str] = field(default_factory=list)
+
+
+def default_specs() -> list[Path]:
+    return sorted(p for p in (ROOT / "specs").glob("*.yaml") if p.name != "reactor_plant.yaml")
+
+
+def measure(d, precision: str, build: Path, refs: dict) -> Row:
+    name = d.spec.name
+    row = Row(name, precision)
+    folder = build / f"{name}-{precision}"
+    co = target.cross_object(d, precision, folder)
+    row.flash, row.ram = co.flash, co.ram
+    st = co.stack()
+    row.stack_static, row.stack_path = st.bytes, " > ".join(st.path)
+    row.stack_all_static, row.stack_external = st.all_static, ", ".join(
+        s for s in st.external if not s.startswith("__aeabi_"))
+    if not st.all_static:
+        row.problems.append("a stack entry is not static: " + ", ".join(
+            f"{f.function} {f.qualifier}" for f in st.frames if f.qualifier != "static"))
+    probe = target.stack_probe(d, co)
+    row.stack_measured, row.state_out = probe.stack, probe.state + probe.out
+    alone = target.elf_symbols(target.link_alone(co))
+    row.heap = target.heap_symbols(alone)
+    if row.heap:
+        row.problems.append("heap functions linked: " + ", ".join(row.heap))
+    if precision == "float":
+        row.soft_double = target.soft_double_symbols(list(co.undefined) + alone)
+        if row.soft_double:
+            row.problems.append("soft-double helpers in the float build: " + ", ".join(row.soft_double))
+    row.pil_ok = True
+    worst = None
+    for sc in d.spec.scenarios:
+        traj = target.run_pil(target.pil_elf(d, sc, co), d, sc)
+        rc = target.compare_to_reference(d, sc, traj, precision, refs[(name, sc.name)])
+        w = rc.worst()
+        if worst is None or w.relative > worst[0]:
+            worst = (w.relative, f"{w.signal}, {sc.name}")
+        row.pil_tolerance = rc.tolerance
+        row.pil_active_mismatches += rc.active_mismatches
+        row.pil_ties += rc.ties_excused
+        if not rc.ok:
+            row.pil_ok = False
+            row.problems.append(f"PIL {sc.name}: worst relative {w.relative:.3g} ({w.signal}), tolerance "
+                                f"{rc.tolerance:.3g}, active mismatches {rc.active_mismatches}")
+    if worst is not None:
+        row.pil_worst, row.pil_worst_signal = worst
+    if d.spec.scenarios:
+        sc = d.spec.scenarios[0]
+        exe = target.host_harness(d, sc, precision, folder / "host")
+        row.instructions = target.callgrind_instructions(exe, name, sc.steps)
+    return row
+
+
+def markdown(rows: list[Row], float_checks: dict, designs: dict, stale: list[str]) -> str:
+    lines = [
+        BEGIN,
+        "",
+        "Generated by `make firmware` (`firmware/report.py`); do not edit by hand.",
+        "Flash = text + data and RAM = data + bss of the controller object (`arm-none-eabi-size`);",
+        "the caller owns `<name>_state_t` and `<name>_out_t` (their `sizeof` on the target is the",
+        "\"state + out\" column). Stack: worst case of `<name>_step` from `-fstack-usage` and",
+        "`-fcallgraph-info=su` (every entry static), and the high-water mark measured under QEMU",
+        "with newlib's libm (`firmware/stack_probe.c`). Instructions: mean `Ir` per `<name>_step`",
+        "call on the host (x86-64 gcc -O2, `valgrind --tool=callgrind`, callees included, first",
+        "scenario). PIL: the largest deviation from the Python reference over every scenario,",
+        "relative to the signal's range (u, f_hat, y_true), and the tolerance it is held to.",
+        "",
+        "| spec | precision | flash (B) | RAM (B) | state + out (B) | stack static (B) | stack measured (B) "
+        "| instructions / step (host) | worst PIL deviation | tolerance | PIL |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---|---:|---|",
+    ]
+    for r in rows:
+        lines.append(f"| {r.spec} | {r.precision} | {r.flash} | {r.ram} | {r.state_out} | {r.stack_static} "
+                     f"| {r.stack_measured} | {r.instructions:.0f} | {r.pil_worst:.2e} ({r.pil_worst_signal}) "
+                     f"| {r.pil_tolerance:.3g} | {'pass' if r.pil_ok else 'FAIL'} |")
+    lines += ["", "Static stack path and the library leaves it calls (not compiled with -fstack-usage):", ""]
+    for r in rows:
+        lines.append(f"- {r.spec} {r.precision}: {r.stack_path}; leaves: {r.stack_external}"
+                     + ("" if r.precision == "double" else "; no `__aeabi_d*` symbol") + "; no heap symbol")
+    lines += ["", "Host float build against the Python reference (`mmdesign verify --precision float`, every",
+              "scenario, with and without compensation): worst deviation relative to the signal's range.", "",
+              "| spec | kappa | tolerance | u | y_true | f_hat | x-hat | active mismatches | ties excused | result |",
+              "|---|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
+    for name, rep in float_checks.items():
+        w = rep.worst()
+        xh = max((v for k, v in w.items() if k.startswith("xhat")), default=0.0)
+        lines.append(f"| {name} | {float_amplification(designs[name]):.1f} | {rep.runs[0].tolerance:.3g} "
+                     f"| {w['u']:.2e} | {w['y_true']:.2e} | {w['f_hat']:.2e} | {xh:.2e} "
+                     f"| {sum(r.active_mismatches for r in rep.runs)} | {sum(r.ties_excused for r in rep.runs)} "
+                     f"| {'pass' if rep.ok else 'FAIL'} |")
+    if stale:
+        lines += ["", "Note: generated/ differs from the render of: " + ", ".join(stale) + " (run `make generate`)."]
+    lines += ["", END]
+    return "\n".join(lines)
+
+
+def write_doc(doc: Path, block: str) -> None:
+    text = doc.read_text() if doc.exists() else ""
+    if BEGIN in text and END in text:
+        head, rest = text.split(BEGIN, 1)
+        tail = rest.split(END, 1)[1]
+        text = head + block + tail
+    else:
+        text = text.rstrip("\n") + ("\n\n" if text else "") + "## Figures\n\n" + block + "\n"
+    doc.write_text(text)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("specs", nargs="*", type=Path, help="spec files (default: specs/*.yaml)")
+    ap.add_argument("--build", type=Path, default=ROOT / "build" / "firmware", help="build folder")
+    ap.add_argument("--doc", type=Path, default=ROOT / "docs" / "firmware.md", help="document to update")
+    ap.add_argument("--no-doc", action="store_true", help="print only, do not update the document")
+    args = ap.parse_args(argv)
+    missing = [t for t in TOOLS if shutil.which(t) is None]
+    if missing:
+        print("make firmware: missing tool(s): " + ", ".join(missing) + " (Debian/Ubuntu: apt-get install "
+              "gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm valgrind gcc)", file=sys.stderr)
+        return 2
+    t0 = time.perf_counter()
+    specs = [load_spec(p) for p in (args.specs or default_specs())]
+    designs = {s.name: design(s) for s in specs}
+    stale = []
+    for name, d in designs.items():
+        gen = ROOT / "generated" / name / f"{name}.c"
+        if gen.exists() and gen.read_text() != render(d, d.spec.precision)[f"{name}.c"]:
+            stale.append(name)
+    refs = {(name, sc.name): simulate(d, sc, ftc=target.reference_ftc(d))
+            for name, d in designs.items() for sc in d.spec.scenarios}
+    jobs = [(d, p) for d in designs.values() for p in PRECISIONS]
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        rows = list(pool.map(lambda job: measure(job[0], job[1], args.build, refs), jobs))
+    float_checks = {name: verify_design(d, precision="float") for name, d in designs.items()}
+
+    print(f"{'spec':<10} {'prec':<6} {'flash':>6} {'RAM':>4} {'st+out':>6} {'stack':>6} {'meas.':>6} "
+          f"{'Ir/step':>8}  worst PIL deviation (tolerance)")
+    for r in rows:
+        print(f"{r.spec:<10} {r.precision:<6} {r.flash:>6} {r.ram:>4} {r.state_out:>6} {r.stack_static:>6} "
+              f"{r.stack_measured:>6} {r.instructions:>8.0f}  {r.pil_worst:.2e} {r.pil_worst_signal} "
+              f"({r.pil_tolerance:.3g}) {'pass' if r.pil_ok else 'FAIL'}")
+        print(f"{'':<18}stack {r.stack_path} ({'all static' if r.stack_all_static else 'NOT STATIC'}); "
+              f"libm leaves: {r.stack_external}")
+    for name, rep in float_checks.items():
+        w = rep.worst()
+        tol, tie = tolerances(designs[name], "float")
+        print(f"host float verify {name}: {'pass' if rep.ok else 'FAIL'}, tolerance {tol:.3g}, tie margin {tie:g}; "
+              "worst " + ", ".join(f"{k} {v:.2e}" for k, v in w.items()))
+    problems = [f"{r.spec} {r.precision}: {p}" for r in rows for p in r.problems]
+    problems += [f"{name} float: host verification failed" for name, rep in float_checks.items() if not rep.ok]
+    for p in problems:
+        print("FAIL " + p)
+    if stale:
+        print("note: generated/ is stale for " + ", ".join(stale) + "; run `make generate`")
+    if not args.no_doc:
+        write_doc(args.doc, markdown(rows, float_checks, designs, stale))
+        print(f"wrote {args.doc.relative_to(ROOT) if args.doc.is_relative_to(ROOT) else args.doc}")
+    print(f"firmware report: {'FAILED' if problems else 'ok'} ({time.perf_counter() - t0:.1f} s)")
+    return 1 if problems else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
