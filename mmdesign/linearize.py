@@ -1,0 +1,109 @@
+"""Jacobian linearisation of the ``plant:`` section at the activation centers, then ZOH.
+
+For each center c_i (an input level) the steady state x_i* with f(x_i*, c_i) = 0 is found by
+Newton's method (continued from center to center), the plant is linearised there,
+
+    A_c = df/dx, B_c = df/du, C = dh/dx    at (x_i*, c_i),
+
+and discretised exactly for a zero-order hold over T: [[A_d, B_d], [0, 1]] = expm([[A_c, B_c], [0, 0]] T).
+In deviation coordinates the local model is x(k+1) = A_d x(k) + B_d (u(k) - c_i),
+y = y_i* + C x. In the paper's offset-free form (1), x(k+1) = A_d x + B_d u, y = C x, its
+steady output for u is G_i u with G_i = C (I - A_d)^-1 B_d, so the local model has an
+*affine term*: the output offset
+
+    d_i = y_i* - G_i c_i
+
+that form (1) cannot hold. The templates, the observer and the reference of this tool are
+offset-free, so a linearised multimodel is written only when every |d_i| is within a tolerance
+(``--max-offset``); otherwise it is refused (exit status 3) with the offsets it would drop.
+``docs/identification.md`` compares this with identification.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import casadi as ca
+import numpy as np
+from scipy.linalg import expm
+
+from .identify import ModelRefused, _eig_text
+from .plant import NonlinearPlant
+
+DEFAULT_MAX_OFFSET = 1e-6
+"""Largest dropped output offset |d_i| accepted by default, in units of y."""
+
+
+@dataclass(frozen=True)
+class LocalModel:
+    center: float
+    x_ss: np.ndarray
+    y_ss: float
+    A: np.ndarray  # discrete, ZOH
+    B: np.ndarray
+    C: np.ndarray
+    Ac: np.ndarray  # continuous Jacobians
+    Bc: np.ndarray
+
+    @property
+    def dc_gain(self) -> float:
+        return float(self.C @ np.linalg.solve(np.eye(len(self.A)) - self.A, self.B))
+
+    @property
+    def offset(self) -> float:
+        """d_i = y_i* - G_i c_i: the affine term that the offset-free form drops."""
+        return self.y_ss - self.dc_gain * self.center
+
+    @property
+    def eigenvalues(self) -> np.ndarray:
+        ev = np.linalg.eigvals(self.A)
+        return ev[np.argsort(-np.abs(ev), kind="stable")]
+
+
+def zoh(Ac: np.ndarray, Bc: np.ndarray, T: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact zero-order-hold discretisation of (A_c, B_c) over T."""
+    n = len(Ac)
+    M = np.zeros((n + 1, n + 1))
+    M[:n, :n], M[:n, n] = Ac, Bc
+    E = expm(M * T)
+    return E[:n, :n], E[:n, n]
+
+
+def linearize(plant: NonlinearPlant, centers: Sequence[float]) -> tuple[LocalModel, ...]:
+    """One local model per center (see the module docstring). Raises ``ValueError`` when a
+    steady state cannot be found or the output depends on the input."""
+    x, u, rhs, y = plant._symbols
+    jac = ca.Function("linearization", [x, u], [ca.jacobian(rhs, x), ca.jacobian(rhs, u), ca.jacobian(y, x), y])
+    out = []
+    guess = None
+    for c in centers:
+        xs = plant.steady_state(float(c), guess)
+        guess = xs
+        Ac, Bc, C, ys = (np.array(v.full(), dtype=float) for v in jac(xs, float(c)))
+        A, B = zoh(Ac, Bc[:, 0], plant.T)
+        out.append(LocalModel(float(c), xs, float(ys[0, 0]), A, B, C[0], Ac, Bc[:, 0]))
+    return tuple(out)
+
+
+def report(models: Sequence[LocalModel], unit_u: str = "", unit_y: str = "") -> str:
+    uu = f" {unit_u}" if unit_u else ""
+    uy = f" {unit_y}" if unit_y else ""
+    lines = []
+    for i, m in enumerate(models):
+        lines.append(f"partial model {i} at u = {m.center:g}{uu}: steady state x* = "
+                     f"[{', '.join(f'{v:.6g}' for v in m.x_ss)}], y* = {m.y_ss:.6g}{uy}; eigenvalues "
+                     f"{_eig_text(m.eigenvalues)}, DC gain {m.dc_gain:.6g}; output offset d = {m.offset:.4g}{uy}")
+    return "\n".join(lines)
+
+
+def check_offsets(models: Sequence[LocalModel], max_offset: float, unit_u: str = "", unit_y: str = "") -> None:
+    """Refuse (exit status 3) when an offset-free model would drop an offset above ``max_offset``."""
+    big = [(i, m.offset) for i, m in enumerate(models) if not abs(m.offset) <= max_offset]
+    if big:
+        offsets = ", ".join(f"{m.offset:.4g}" for m in models)
+        raise ModelRefused(
+            f"linearised model refused: the local models have affine terms (output offsets d_i = "
+            f"y_i* - G_i c_i = [{offsets}]{(' ' + unit_y) if unit_y else ''}), above --max-offset = {max_offset:g}; "
+            "the paper's offset-free form (1), which this tool's observer and templates implement, would drop "
+            "them. Identify an offset-free multimodel instead (mmdesign identify SPEC --excite), or accept the "
+            "misfit with a larger --max-offset\n" + report(models, unit_u, unit_y))

@@ -1,0 +1,528 @@
+"""A nonlinear continuous-time plant written in the spec (the optional ``plant:`` section).
+
+The section names the states (with initial values), the input, the parameters,
+intermediate definitions evaluated in order, one right-hand side dx/dt per state and
+the output, all as arithmetic expressions that :mod:`mmdesign.expr` parses safely into
+CasADi SX (nothing is evaluated as Python). :class:`NonlinearPlant` implements the
+:class:`mmdesign.reference.Plant` protocol: one sample T is integrated with the input
+held, by CasADi's ``integrator`` (``cvodes``, or fixed-step ``rk``). The keys are
+documented in ``docs/spec.md`` (section "The plant section") and the method in
+``docs/identification.md``.
+
+Plant convention: ``dx/dt = f(x, u)``, ``y = h(x)``; the closed loop adds ``F f(k)`` and
+the noise to ``y``. ``u`` is held over ``[kT, (k+1)T)``.
+"""
+from __future__ import annotations
+
+import difflib
+import keyword
+import math
+import re
+from dataclasses import dataclass
+from functools import cached_property
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from .errors import Problem, SpecError
+from .expr import ALLOWED_FUNCTIONS, ExprError, parse_expression
+from .yamlpos import Located, YamlSyntaxError, load_located
+
+INTEGRATORS = ("cvodes", "rk")
+DEFAULT_TOLERANCE = 1e-10  # cvodes abstol and reltol
+DEFAULT_RK_STEPS = 4
+MAX_RK_STEPS = 10_000
+MAX_PLANT_STATES = 32
+MAX_PLANT_NAMES = 500
+
+_NAME = re.compile(r"[A-Za-z][A-Za-z0-9_]*")
+_PLANT_KEYS = ({"parameters", "input", "states", "derivatives", "output"},
+               {"definitions", "integrator", "description"})
+_REQUIRED_WHAT = {
+    "parameters": "a mapping name: value (a number or an expression of earlier parameters)",
+    "input": "the name of the input u (a name)",
+    "states": "a mapping state name: initial value",
+    "derivatives": "a mapping state name: expression of dx/dt",
+    "output": "the output y = h(x), an expression",
+}
+
+
+@dataclass(frozen=True)
+class IntegratorSpec:
+    """How one sample is integrated: ``cvodes`` with tolerances, or ``rk`` with fixed steps."""
+
+    method: str = "cvodes"
+    abstol: float = DEFAULT_TOLERANCE
+    reltol: float = DEFAULT_TOLERANCE
+    steps: int = DEFAULT_RK_STEPS
+
+
+@dataclass(frozen=True)
+class NonlinearPlantSpec:
+    """The validated ``plant:`` section: names, values and expression texts, in order."""
+
+    parameters: tuple[tuple[str, float], ...]
+    input: str
+    states: tuple[tuple[str, float], ...]  # (name, initial value)
+    definitions: tuple[tuple[str, str], ...]  # (name, expression), evaluated in order
+    derivatives: tuple[str, ...]  # dx/dt of each state, in the order of ``states``
+    output: str
+    integrator: IntegratorSpec = IntegratorSpec()
+    description: str = ""
+
+    @property
+    def state_names(self) -> tuple[str, ...]:
+        return tuple(name for name, _ in self.states)
+
+    @property
+    def x0(self) -> np.ndarray:
+        return np.array([v for _, v in self.states], dtype=float)
+
+
+# --------------------------------------------------------------------------- reading
+
+
+class _Reader:
+    """Reads the ``plant:`` mapping of a located YAML document into problems and values."""
+
+    def __init__(self, doc: Located, text: str = "") -> None:
+        self.doc = doc
+        self.lines = text.splitlines()
+        self.problems: list[Problem] = []
+
+    # -- positions and problems
+    def fail(self, path: tuple[Any, ...], message: str, expected: str, *, at_key: bool = False,
+             where: tuple[int, int] | None = None) -> None:
+        from .spec import _dotted, _oneline
+
+        line, col = where or (self.doc.key_at(path) if at_key else self.doc.at(path))
+        self.problems.append(Problem(_dotted(path), _oneline(message), _oneline(expected), line, col))
+
+    def get(self, path: tuple[Any, ...]) -> Any:
+        node = self.doc.data
+        for key in path:
+            if isinstance(node, dict) and key in node:
+                node = node[key]
+            else:
+                return _MISSING
+        return node
+
+    def expr_position(self, path: tuple[Any, ...], text: str, col: int) -> tuple[int, int]:
+        """YAML line and column of character ``col`` of the expression at ``path``.
+
+        Exact when the expression stands on its line as a plain or quoted scalar (the usual
+        case); otherwise the position of the scalar itself.
+        """
+        line, start = self.doc.at(path)
+        if "\n" in text or not 1 <= line <= len(self.lines):
+            return line, start
+        src = self.lines[line - 1]
+        i = start - 1
+        if src[i:i + 1] in ("'", '"') and src[i + 1:i + 1 + len(text)] == text:
+            return line, start + 1 + col
+        if src[i:i + len(text)] == text:
+            return line, start + col
+        return line, start
+
+    # -- values
+    def mapping(self, path: tuple[Any, ...], what: str, *, empty_ok: bool = False) -> dict | None:
+        from .spec import _kind
+
+        value = self.get(path)
+        if value is _MISSING:
+            return None
+        if value is None and empty_ok:
+            return {}
+        if not isinstance(value, dict) or (not value and not empty_ok):
+            self.fail(path, f"is {_kind(value)}" if value != {} else "is an empty mapping", what)
+            return None
+        return value
+
+    def keys(self, path: tuple[Any, ...], required: set[str], optional: set[str]) -> None:
+        value = self.get(path)
+        allowed = required | optional
+        for key in value:
+            if key not in allowed:
+                close = difflib.get_close_matches(str(key), sorted(allowed), n=1)
+                hint = f" (did you mean '{close[0]}'?)" if close else ""
+                self.fail(path + (key,), f"unknown key '{key}'{hint}", "one of " + ", ".join(sorted(allowed)),
+                          at_key=True)
+        for key in sorted(required - set(value)):
+            from .spec import _dotted
+
+            self.fail(path + (key,), f"missing key '{key}' in {_dotted(path)}", _REQUIRED_WHAT.get(key, key))
+
+    def number(self, path: tuple[Any, ...], what: str, low: float | None = None, low_open: bool = False) -> float | None:
+        from .spec import _is_number, _kind, _to_float
+
+        value = self.get(path)
+        if value is _MISSING:
+            return None
+        if not _is_number(value) or not math.isfinite(_to_float(value)):
+            self.fail(path, f"is {_kind(value)}", what)
+            return None
+        x = _to_float(value)
+        if low is not None and (x < low or (low_open and x == low)):
+            self.fail(path, f"is {value}", what)
+            return None
+        return x
+
+    def name(self, path: tuple[Any, ...], name: Any, taken: dict[str, str], kind: str) -> bool:
+        """Check a declared name (a mapping key): a plain name, not a function, not reused."""
+        what = ("a name: a letter, then letters, digits or '_' (not a function name such as exp, "
+                "nor a Python keyword), unique in the plant section")
+        if not isinstance(name, str) or not _NAME.fullmatch(name):
+            self.fail(path, f"'{name}' is not a valid {kind} name", what, at_key=True)
+            return False
+        if name in ALLOWED_FUNCTIONS or keyword.iskeyword(name) or name in ("True", "False", "None"):
+            self.fail(path, f"'{name}' is reserved (a function name or a keyword)", what, at_key=True)
+            return False
+        if name in taken:
+            self.fail(path, f"'{name}' is already defined as {taken[name]}", what, at_key=True)
+            return False
+        taken[name] = f"a {kind}"
+        return True
+
+    def expression(self, path: tuple[Any, ...], names: dict[str, ca.SX], what: str) -> tuple[str, ca.SX] | None:
+        """Parse the expression at ``path``: a number or a string. A problem is located at its column."""
+        from .spec import _is_number, _kind, _to_float
+
+        value = self.get(path)
+        if value is _MISSING:
+            return None
+        if _is_number(value):
+            if not math.isfinite(_to_float(value)):
+                self.fail(path, f"is {_kind(value)}", what)
+                return None
+            value = repr(_to_float(value))
+            return value, ca.SX(float(value))
+        if not isinstance(value, str):
+            self.fail(path, f"is {_kind(value)}", what)
+            return None
+        try:
+            return value, parse_expression(value, names)
+        except ExprError as err:
+            expected = err.expected or what
+            self.fail(path, f"{err.message}", expected, where=self.expr_position(path, value, err.col))
+            return None
+        except RecursionError:  # defensive: the parser is iterative, CasADi building is not
+            self.fail(path, "expression too complex to build", what)
+            return None
+
+
+_MISSING = object()
+
+
+def read_plant(doc: Located, text: str = "", base: tuple[str, ...] = ("plant",)) -> tuple[NonlinearPlantSpec | None, list[Problem]]:
+    """Validate the ``plant:`` mapping of ``doc``; returns (spec or None, located problems).
+
+    ``text`` is the YAML source, used to place an expression's problem at its column.
+    """
+    r = _Reader(doc, text)
+    plant = _read(r, base)
+    return (plant if not r.problems else None), r.problems
+
+
+def _read(r: _Reader, base: tuple[str, ...]) -> NonlinearPlantSpec | None:
+    d = r.mapping(base, "a mapping {parameters, input, states, definitions, derivatives, output, integrator}")
+    if d is None:
+        return None
+    r.keys(base, *_PLANT_KEYS)
+    description = ""
+    if "description" in d:
+        if isinstance(d["description"], str):
+            description = d["description"]
+        else:
+            from .spec import _kind
+
+            r.fail(base + ("description",), f"is {_kind(d['description'])}", "a one-line description (a string)")
+    taken: dict[str, str] = {}
+    names: dict[str, ca.SX] = {}
+    broken: dict[str, ca.SX] = {}  # names whose definition was refused: placeholders
+
+    # parameters: numbers or expressions of earlier parameters (constant)
+    parameters: list[tuple[str, float]] = []
+    pd = r.mapping(base + ("parameters",), "a mapping name: value", empty_ok=True)
+    for key in (pd or {}):
+        p = base + ("parameters", key)
+        if not r.name(p, key, taken, "parameter"):
+            continue
+        got = r.expression(p, names, "a number or an expression of earlier parameters")
+        if got is None:
+            names[key] = broken[key] = ca.SX.sym(key)  # reported once, not again at each use
+            continue
+        value = got[1]
+        if any(ca.depends_on(value, b) for b in broken.values()):
+            names[key] = broken[key] = ca.SX.sym(key)
+            continue
+        if not value.is_constant():
+            r.fail(p, "is not a constant", "a number or an expression of earlier parameters only")
+            continue
+        x = float(ca.evalf(value))
+        if not math.isfinite(x):
+            r.fail(p, f"evaluates to {x}", "a finite value")
+            continue
+        parameters.append((key, x))
+        names[key] = ca.SX(x)
+
+    # states and input
+    states: list[tuple[str, float]] = []
+    sd = r.mapping(base + ("states",), "a mapping state name: initial value (at least one state)")
+    if sd is not None and len(sd) > MAX_PLANT_STATES:
+        r.fail(base + ("states",), f"has {len(sd)} states, beyond the limit", f"at most {MAX_PLANT_STATES} states")
+        sd = None
+    for key in (sd or {}):
+        p = base + ("states", key)
+        if not r.name(p, key, taken, "state"):
+            continue
+        x0 = r.number(p, "the state's initial value, a finite number (in the plant's units)")
+        if x0 is not None:
+            states.append((key, x0))
+        names[key] = ca.SX.sym(key)
+    u_name = None
+    uv = r.get(base + ("input",))
+    if uv is not _MISSING:
+        if r.name(base + ("input",), uv, taken, "input") if isinstance(uv, str) else False:
+            u_name = uv
+            names[uv] = ca.SX.sym(uv)
+        elif not isinstance(uv, str):
+            from .spec import _kind
+
+            r.fail(base + ("input",), f"is {_kind(uv)}", _REQUIRED_WHAT["input"])
+
+    # definitions, in order
+    definitions: list[tuple[str, str]] = []
+    dd = r.mapping(base + ("definitions",), "a mapping name: expression, evaluated in order", empty_ok=True)
+    for key in (dd or {}):
+        p = base + ("definitions", key)
+        if not r.name(p, key, taken, "definition"):
+            continue
+        got = r.expression(p, names, "an expression of parameters, states, the input and earlier definitions")
+        if got is not None:
+            definitions.append((key, got[0]))
+            names[key] = got[1]
+        else:
+            names[key] = broken[key] = ca.SX.sym(key)
+    if len(taken) > MAX_PLANT_NAMES:
+        r.fail(base, f"defines {len(taken)} names, beyond the limit", f"at most {MAX_PLANT_NAMES} names")
+
+    # derivatives: one per state, same names
+    derivatives: dict[str, str] = {}
+    rhs: dict[str, ca.SX] = {}
+    fd = r.mapping(base + ("derivatives",), "a mapping state name: expression of dx/dt, one per state")
+    if fd is not None:
+        state_keys = list(sd or {})
+        for key in fd:
+            p = base + ("derivatives", key)
+            if sd is not None and key not in sd:
+                close = difflib.get_close_matches(str(key), [str(k) for k in state_keys], n=1)
+                hint = f" (did you mean '{close[0]}'?)" if close else ""
+                r.fail(p, f"'{key}' is not a state{hint}", "one derivative per state: " + ", ".join(map(str, state_keys)),
+                       at_key=True)
+                continue
+            got = r.expression(p, names, "an expression of dx/dt")
+            if got is not None:
+                derivatives[key] = got[0]
+                rhs[key] = got[1]
+        for key in state_keys:
+            if key not in fd:
+                r.fail(base + ("derivatives",), f"has no derivative for state '{key}'",
+                       "one derivative per state: " + ", ".join(map(str, state_keys)))
+
+    # output
+    output = None
+    y = None
+    got = r.expression(base + ("output",), names, "the output y = h(x), an expression of the states")
+    if got is not None:
+        output, y = got
+
+    integrator = _read_integrator(r, base + ("integrator",))
+
+    if r.problems or sd is None or u_name is None or output is None or integrator is None:
+        return None
+    x_syms = ca.vertcat(*[names[s] for s, _ in states])
+    u_sym = names[u_name]
+    if ca.depends_on(y, u_sym):
+        r.fail(base + ("output",), "depends on the input (direct feedthrough would make the loop algebraic)",
+               "an expression of the states and parameters only")
+        return None
+    f = ca.Function("f", [x_syms, u_sym], [ca.vertcat(*[rhs[s] for s, _ in states]), y])
+    x0 = np.array([v for _, v in states])
+    dx, y0 = (np.array(v.full()).ravel() for v in f(x0, 0.0))
+    if not (np.all(np.isfinite(dx)) and np.all(np.isfinite(y0))):
+        bad = [s for (s, _), v in zip(states, dx) if not math.isfinite(v)]
+        where = base + ("derivatives", bad[0]) if bad else base + ("output",)
+        r.fail(where, "is not finite at the initial state with the input at 0", "finite values at the initial state")
+        return None
+    return NonlinearPlantSpec(tuple(parameters), u_name, tuple(states), tuple(definitions),
+                              tuple(derivatives[s] for s, _ in states), output, integrator, description)
+
+
+def _read_integrator(r: _Reader, p: tuple[str, ...]) -> IntegratorSpec | None:
+    if r.get(p) is _MISSING:
+        return IntegratorSpec()
+    d = r.mapping(p, "a mapping {method: cvodes, abstol, reltol} or {method: rk, steps}")
+    if d is None:
+        return None
+    method = d.get("method", "cvodes")
+    if method not in INTEGRATORS:
+        from .spec import _kind
+
+        r.fail(p + ("method",), f"is {_kind(method)}", " or ".join(f"'{m}'" for m in INTEGRATORS))
+        return None
+    r.keys(p, set(), {"method", "abstol", "reltol"} if method == "cvodes" else {"method", "steps"})
+    if method == "rk":
+        steps = r.get(p + ("steps",))
+        if steps is _MISSING:
+            steps = DEFAULT_RK_STEPS
+        elif isinstance(steps, bool) or not isinstance(steps, int) or not 1 <= steps <= MAX_RK_STEPS:
+            from .spec import _kind
+
+            r.fail(p + ("steps",), f"is {_kind(steps)}", f"an integer number of RK4 steps per sample in [1, {MAX_RK_STEPS}]")
+            return None
+        return IntegratorSpec("rk", steps=int(steps))
+    tols = {}
+    for key in ("abstol", "reltol"):
+        tols[key] = DEFAULT_TOLERANCE
+        if key in d:
+            tols[key] = r.number(p + (key,), f"{key} > 0, e.g. 1e-10", low=0.0, low_open=True)
+    if None in tols.values():
+        return None
+    return IntegratorSpec("cvodes", abstol=tols["abstol"], reltol=tols["reltol"])
+
+
+def parse_plant(text: str, file: str = "<string>") -> NonlinearPlantSpec:
+    """The ``plant:`` section of a YAML text (for a file that is not a whole spec).
+
+    Raises :class:`SpecError` with every located problem; a spec's ``plant:`` is read by
+    :func:`mmdesign.spec.parse_spec` into ``Spec.plant``.
+    """
+    try:
+        doc = load_located(text)
+    except YamlSyntaxError as exc:
+        raise SpecError(file, [Problem("<document>", f"invalid YAML: {exc.message}", "valid YAML",
+                                       exc.line, exc.col)]) from None
+    if not isinstance(doc.data, dict) or "plant" not in doc.data:
+        raise SpecError(file, [Problem("plant", "missing key 'plant'", "a plant: section", 1, 1)])
+    plant, problems = read_plant(doc, text)
+    if problems:
+        raise SpecError(file, sorted(problems, key=lambda p: (p.line, p.col)))
+    assert plant is not None
+    return plant
+
+
+# --------------------------------------------------------------------------- the plant
+
+
+class NonlinearPlant:
+    """The ``plant:`` section as a :class:`mmdesign.reference.Plant`, sampled at ``T``.
+
+    States are in the plant's own units; ``initial_state`` ignores the scenario's ``x0``
+    (which is for the multimodel's states).
+    """
+
+    def __init__(self, spec: NonlinearPlantSpec, T: float) -> None:
+        if not (T > 0 and math.isfinite(T)):
+            raise ValueError(f"sampling time must be positive and finite, got {T}")
+        self.spec = spec
+        self.T = float(T)
+        self.n_states = len(spec.states)
+
+    @property
+    def state_names(self) -> tuple[str, ...]:
+        return self.spec.state_names
+
+    @cached_property
+    def _symbols(self) -> tuple[ca.SX, ca.SX, ca.SX, ca.SX]:
+        """(x, u, dx/dt, y) as SX, parsed again from the validated texts."""
+        s = self.spec
+        names: dict[str, ca.SX] = {k: ca.SX(v) for k, v in s.parameters}
+        x = ca.vertcat(*[ca.SX.sym(k) for k, _ in s.states])
+        for i, (k, _) in enumerate(s.states):
+            names[k] = x[i]
+        u = ca.SX.sym(s.input)
+        names[s.input] = u
+        for k, text in s.definitions:
+            names[k] = parse_expression(text, names)
+        rhs = ca.vertcat(*[parse_expression(t, names) for t in s.derivatives])
+        y = parse_expression(s.output, names)
+        return x, u, rhs, y
+
+    def initial_state(self, scenario: Any = None) -> np.ndarray:
+        return self.spec.x0.copy()
+
+    @cached_property
+    def _rhs(self) -> ca.Function:
+        x, u, rhs, _ = self._symbols
+        return ca.Function("plant_rhs", [x, u], [rhs], ["x", "u"], ["dxdt"])
+
+    def rhs(self) -> ca.Function:
+        """``(x, u) -> dx/dt``."""
+        return self._rhs
+
+    @cached_property
+    def _output(self) -> ca.Function:
+        x, _, _, y = self._symbols
+        u_prev = ca.SX.sym("u_prev")
+        return ca.Function("plant_output", [x, u_prev], [y], ["x", "u_prev"], ["y_true"])
+
+    def output(self) -> ca.Function:
+        """``(x, u_prev) -> y = h(x)`` (``u_prev`` is ignored: the Plant protocol's signature)."""
+        return self._output
+
+    def output_of_state(self) -> ca.Function:
+        """``x -> y = h(x)``."""
+        x, _, _, y = self._symbols
+        return ca.Function("h", [x], [y], ["x"], ["y"])
+
+    @cached_property
+    def _integrator(self) -> ca.Function:
+        x, u, rhs, _ = self._symbols
+        it = self.spec.integrator
+        dae = {"x": x, "p": u, "ode": rhs}
+        if it.method == "rk":
+            opts = {"number_of_finite_elements": it.steps, "simplify": True}
+        else:
+            opts = {"abstol": it.abstol, "reltol": it.reltol, "max_num_steps": 100_000}
+        return ca.integrator("plant_sample", it.method, dae, 0.0, self.T, opts)
+
+    @cached_property
+    def _update(self) -> ca.Function:
+        x = ca.SX.sym("x", self.n_states)
+        u = ca.SX.sym("u")
+        xf = self._integrator(x0=x, p=u)["xf"]
+        return ca.Function("plant_update", [x, u], [xf], ["x", "u"], ["x_next"])
+
+    def update(self) -> ca.Function:
+        """``(x(k), u(k)) -> x(k+1)``: one sample T with u held, by the spec's integrator."""
+        return self._update
+
+    def steady_state(self, u: float, guess: np.ndarray | None = None) -> np.ndarray:
+        """The state x with f(x, u) = 0, by Newton's method from ``guess`` (else the initial state).
+
+        Raises ``ValueError`` when Newton does not converge to a finite root.
+        """
+        x, uu, rhs, _ = self._symbols
+        g = ca.Function("g", [x, uu], [rhs])
+        rf = ca.rootfinder("steady", "newton", g, {"abstol": 1e-12, "max_iter": 200, "error_on_fail": False})
+        x0 = self.initial_state() if guess is None else np.asarray(guess, dtype=float)
+        xs = np.array(rf(x0, float(u)).full()).ravel()
+        res = np.array(self._rhs(xs, float(u)).full()).ravel()
+        scale = max(1.0, float(np.abs(xs).max(initial=0.0)))
+        if not (np.all(np.isfinite(xs)) and np.abs(res).max(initial=0.0) <= 1e-9 * scale):
+            raise ValueError(f"no steady state found for u = {u:g} (residual {np.abs(res).max(initial=0.0):.3g})")
+        return xs
+
+    def simulate(self, u: np.ndarray, x0: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Open-loop run: states x(0..N) and outputs y(0..N-1) for inputs u(0..N-1)."""
+        u = np.asarray(u, dtype=float).ravel()
+        x0 = self.initial_state() if x0 is None else np.asarray(x0, dtype=float)
+        sim = self._integrator.mapaccum("plant_run", len(u)) if len(u) else None
+        if sim is None:
+            return x0[None, :], np.zeros(0)
+        xs = np.array(sim(x0=x0, p=u[None, :])["xf"].full())
+        X = np.hstack([x0[:, None], xs]).T
+        h = self.output_of_state().map(len(u))
+        y = np.array(h(X[:-1].T).full()).ravel()
+        return X, y

@@ -1,0 +1,102 @@
+"""Write a spec that differs from a source spec in a few top-level sections.
+
+``identify`` and ``linearize`` write a complete spec: the source text with its
+``partial_models`` (and, when asked, ``name`` and ``activation``) replaced, every other
+section, comment included, kept as written. Top-level entries are found through the
+positions that :func:`mmdesign.yamlpos.load_located` records; a source whose top level is
+not a block mapping (one key per line at column 1) is re-emitted as plain YAML instead.
+"""
+from __future__ import annotations
+
+from typing import Any, Sequence
+
+import numpy as np
+import yaml
+
+from .yamlpos import load_located
+
+HEADER = "# mmdesign:"  # the lines of a header written by this module start so (replaced on a rewrite)
+
+
+def _num(x: float) -> str:
+    """Shortest text that reads back as the same double (``repr``), never ``-0.0``."""
+    x = float(x)
+    return repr(0.0 if x == 0.0 else x)
+
+
+def matrix_text(M: np.ndarray) -> str:
+    """A matrix as a YAML flow list of rows: ``[[a, b], [c, d]]``."""
+    M = np.atleast_2d(np.asarray(M, dtype=float))
+    return "[" + ", ".join("[" + ", ".join(_num(v) for v in row) + "]" for row in M) + "]"
+
+
+def partial_models_text(models: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray]],
+                        comments: Sequence[str] = (), names: Sequence[str] = (), head: str = "") -> str:
+    """The ``partial_models:`` entry: one block per model, with an optional comment line each."""
+    lines = ["partial_models:" + (f"   # {head}" if head else "")]
+    for i, (A, B, C) in enumerate(models):
+        first = True
+        if i < len(comments) and comments[i]:
+            lines.append(f"  # {comments[i]}")
+        if i < len(names) and names[i]:
+            lines.append(f"  - name: {names[i]}")
+            first = False
+        for key, M in (("A", A), ("B", np.reshape(B, (-1, 1))), ("C", np.reshape(C, (1, -1)))):
+            lines.append(("  - " if first else "    ") + f"{key}: {matrix_text(M)}")
+            first = False
+    return "\n".join(lines) + "\n"
+
+
+def activation_text(centers: Sequence[float], sigma: float, comment: str = "") -> str:
+    return ("activation:" + (f"   # {comment}" if comment else "") + "\n"
+            f"  variable: u\n  centers: [{', '.join(_num(c) for c in centers)}]\n  sigma: {_num(sigma)}\n")
+
+
+def rewrite(text: str, entries: dict[str, str], header: Sequence[str] = ()) -> str:
+    """``text`` with the top-level entries named in ``entries`` replaced by their new text.
+
+    ``entries`` maps a top-level key to the complete YAML text of its new entry (key
+    included, ending with a newline). A key that the source lacks is appended. Header lines
+    (without the leading ``# mmdesign:``) replace any header a previous rewrite left.
+    """
+    doc = load_located(text)
+    assert isinstance(doc.data, dict)
+    lines = text.splitlines(keepends=True)
+    while lines and lines[0].startswith(HEADER):
+        lines.pop(0)
+    dropped = len(text.splitlines(keepends=True)) - len(lines)
+    tops = sorted(((doc.key_marks[(k,)], k) for k in doc.data if (k,) in doc.key_marks))
+    block_style = all(col == 1 for (_, col), _ in tops) and len({ln for (ln, _), _ in tops}) == len(tops)
+    if not block_style:
+        return _reemit(doc.data, entries, header)
+    starts = [ln - 1 - dropped for (ln, _), _ in tops] + [len(lines)]
+    spans: dict[str, tuple[int, int]] = {}
+    for j, (_, key) in enumerate(tops):
+        a, b = starts[j], starts[j + 1]
+        while b > a + 1 and (not lines[b - 1].strip() or lines[b - 1].startswith("#")):
+            b -= 1  # blank and column-0 comment lines before the next key belong to it
+        spans[key] = (a, b)
+    out: list[str] = [f"{HEADER} {h}\n" if h else HEADER + "\n" for h in header]
+    pos = 0
+    for key, (a, b) in sorted(spans.items(), key=lambda kv: kv[1]):
+        out.extend(lines[pos:a])
+        if key in entries:
+            out.append(entries[key])
+        else:
+            out.extend(lines[a:b])
+        pos = b
+    out.extend(lines[pos:])
+    if out and not out[-1].endswith("\n"):
+        out[-1] += "\n"
+    for key, entry in entries.items():
+        if key not in spans:
+            out.append(entry)
+    return "".join(out)
+
+
+def _reemit(data: dict[str, Any], entries: dict[str, str], header: Sequence[str]) -> str:
+    new = dict(data)
+    for key, entry in entries.items():
+        new[key] = yaml.safe_load(entry)[key]
+    body = yaml.safe_dump(new, sort_keys=False, default_flow_style=None, width=120)
+    return "".join(f"{HEADER} {h}\n" for h in header) + body
