@@ -10,8 +10,9 @@ in its channel's units. ``active`` must be identical at every sample.
 Double builds are held to TOLERANCE = 1e-9 with no tie allowance. A float build
 (``precision="float"``) is held to :func:`float_tolerance` of the design, and a
 differing ``active`` is excused only at a sample k whose deciding criteria
-J_i(k-1) of the Python run are within the relative FLOAT_TIE_MARGIN; both come from
-the error analysis in docs/firmware.md.
+J_i(k-1) of the Python run are within the relative FLOAT_TIE_MARGIN (the two smallest,
+or the candidate and the hysteresis threshold); both come from the error analysis in
+docs/firmware.md.
 """
 from __future__ import annotations
 
@@ -127,18 +128,26 @@ class VerifyReport:
         return "\n".join(lines)
 
 
-def tie_samples(py: Trajectory, tie_margin: float) -> np.ndarray:
-    """Samples k whose supervisor decision is a tie: the two smallest J_i(k-1) of the Python
-    run differ by at most ``tie_margin`` times the larger of them (J(-1) = 0: k = 0 is a tie)."""
+def tie_samples(py: Trajectory, tie_margin: float, hysteresis: float = 0.0) -> np.ndarray:
+    """Samples k whose supervisor decision is a tie in the Python run, judged on J(k-1):
+
+    * the candidate: the two smallest J_i(k-1) differ by at most ``tie_margin`` times the
+      larger of them (J(-1) = 0, so k = 0 is a tie);
+    * the switch, when the candidate is not the applied controller a = active(k-1): its J is
+      within ``tie_margin`` of the threshold (1 - hysteresis) J_a(k-1), relative to the larger.
+    """
     steps = len(py.active)
     ties = np.zeros(steps, dtype=bool)
-    if tie_margin <= 0 or steps == 0:
+    if tie_margin <= 0 or steps == 0 or py.J.shape[1] < 2:
         return ties
     J_prev = np.vstack([np.zeros((1, py.J.shape[1])), py.J[:-1]])
-    if J_prev.shape[1] < 2:
-        return ties
     Js = np.sort(J_prev, axis=1)
-    ties[:] = (Js[:, 1] - Js[:, 0]) <= tie_margin * np.abs(Js[:, 1])
+    ties |= (Js[:, 1] - Js[:, 0]) <= tie_margin * np.abs(Js[:, 1])
+    a_prev = np.concatenate([[0], py.active[:-1]]).astype(int)
+    cand = np.argmin(J_prev, axis=1)
+    threshold = (1.0 - hysteresis) * J_prev[np.arange(steps), a_prev]
+    best = J_prev[np.arange(steps), cand]
+    ties |= (cand != a_prev) & (np.abs(best - threshold) <= tie_margin * np.maximum(np.abs(best), np.abs(threshold)))
     return ties
 
 
@@ -151,8 +160,8 @@ def compare(py: Trajectory, c: Trajectory, d: Design, tolerance: float = TOLERAN
 
     ``signals`` selects the compared channels (``"xhat"`` stands for every x-hat entry), for
     runs that record only some (the PIL harness prints u, f_hat, active and y_true). With
-    ``tie_margin`` > 0, a differing ``active`` at a tie of J(k-1) (:func:`tie_samples`) is
-    counted in ``ties_excused`` instead of ``active_mismatches``.
+    ``tie_margin`` > 0, a differing ``active`` at a tie of J(k-1) (:func:`tie_samples`, with the
+    spec's hysteresis) is counted in ``ties_excused`` instead of ``active_mismatches``.
     """
     ctrl = d.spec.controller
     out_span = max(float(np.ptp(np.concatenate([py.y_true, py.y_ref]))), 1e-300)
@@ -174,7 +183,7 @@ def compare(py: Trajectory, c: Trajectory, d: Design, tolerance: float = TOLERAN
         return RunCheck(py.meta.get("scenario", ""), bool(py.meta.get("ftc")), checks, len(py.active),
                         tolerance, tie_margin)
     differs = py.active != c.active
-    excused = differs & tie_samples(py, tie_margin)
+    excused = differs & tie_samples(py, tie_margin, d.spec.supervisor.hysteresis)
     return RunCheck(py.meta.get("scenario", ""), bool(py.meta.get("ftc")), checks,
                     int(np.sum(differs & ~excused)), tolerance, tie_margin, int(np.sum(excused)))
 

@@ -157,21 +157,24 @@ def test_host_float_build_matches_python_reference(designs, name):
 
 def test_active_differs_only_at_ties(designs, references):
     d = designs["reactor"]
+    h, m = d.spec.supervisor.hysteresis, FLOAT_TIE_MARGIN
     py = references[("reactor", "step_fault")]
-    J = py.J.copy()
-    k_tie, k_far = 100, 200  # the decisions of samples k are made on J(k-1)
-    J[k_tie - 1, :2] = (1000.0, 1000.0 * (1 + FLOAT_TIE_MARGIN / 2))
-    J[k_far - 1, :2] = (1000.0, 1000.0 * (1 + 10 * FLOAT_TIE_MARGIN))
-    J[[k_tie - 1, k_far - 1], 2:] = 1e9
-    py = dataclasses.replace(py, J=J)
-    ties = tie_samples(py, FLOAT_TIE_MARGIN)
-    assert ties[0] and ties[k_tie] and not ties[k_far]  # J(-1) = 0: every criterion equal at k = 0
-    for k, excused in ((k_tie, True), (k_far, False)):
-        active = py.active.copy()
-        active[k] = 1 - int(np.argmin(J[k - 1, :2]))
-        other = dataclasses.replace(py, active=active)
-        rc = compare(py, other, d, 1.0, FLOAT_TIE_MARGIN)
-        assert (rc.ties_excused, rc.active_mismatches) == ((1, 0) if excused else (0, 1))
+    J, active = py.J.copy(), py.active.copy()
+    # the decision of sample k is made on J(k-1) and active(k-1)
+    k_tie, k_far, k_switch = 100, 200, 300
+    J[[k_tie - 1, k_far - 1, k_switch - 1], :] = 1e9
+    J[k_tie - 1, :2] = (1000.0, 1000.0 * (1 + m / 2))  # two smallest within the margin
+    J[k_far - 1, :2] = (1000.0, 1000.0 * (1 + 10 * m))  # clearly apart
+    active[k_switch - 1] = 1  # candidate 0 right at the hysteresis threshold of the applied 1
+    J[k_switch - 1, :2] = ((1 - h) * 1000.0 * (1 + m / 2), 1000.0)
+    py = dataclasses.replace(py, J=J, active=active)
+    ties = tie_samples(py, m, h)
+    assert ties[0] and ties[k_tie] and ties[k_switch] and not ties[k_far]  # J(-1) = 0: all equal at k = 0
+    for k, excused in ((k_tie, True), (k_far, False), (k_switch, True)):
+        other = dataclasses.replace(py, active=py.active.copy())
+        other.active[k] = 1 - py.active[k] if py.active[k] in (0, 1) else 0
+        rc = compare(py, other, d, 1.0, m)
+        assert (rc.ties_excused, rc.active_mismatches) == ((1, 0) if excused else (0, 1)), k
         assert rc.ok is excused
         assert not compare(py, other, d, 1.0, 0.0).ok  # double: no tie allowance
 

@@ -210,13 +210,10 @@ void numerical_step(numerical_state_t *s, numerical_real_t y_meas, numerical_rea
     }
     /* an index outside the bank (a corrupted state) falls back to controller 0 */
     active = ((s->active_prev >= 0) && (s->active_prev < (int)NUMERICAL_NM)) ? s->active_prev : 0;
-    if ((candidate != active) && (best < (NUMERICAL_KEEP * s->J[active])) && (s->since_switch >= NUMERICAL_DWELL)) {
+    /* no dwell time: every sample is free to switch (the counter is not consulted) */
+    if ((candidate != active) && (best < (NUMERICAL_KEEP * s->J[active]))) {
         active = candidate;
         s->since_switch = 1u;
-    } else if (s->since_switch < NUMERICAL_DWELL) {
-        s->since_switch = s->since_switch + 1u;
-    } else {
-        /* dwell time reached: the counter stays saturated */
     }
     u_sel = out->u_i[active];
     ke_sel = NUMERICAL_KE[active];
