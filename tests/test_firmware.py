@@ -285,10 +285,11 @@ def test_crash_on_target_is_a_nonzero_qemu_status(designs, objects, tmp_path):
 
 
 @pytest.mark.parametrize("combo", COMBOS, ids=_ids)
-def test_cppcheck_clean(objects, combo):
+def test_cppcheck_clean(designs, combo, tmp_path):
     require_tool("cppcheck")
-    co = _value(objects[combo])
-    res = target.run([*CPPCHECK, f"-I{co.folder}", str(co.c_file), str(co.folder / f"{co.name}.h")])
+    name, precision = combo
+    c_file, h_file = target.write_sources(designs[name], precision, tmp_path)
+    res = target.run([*CPPCHECK, f"-I{tmp_path}", str(c_file), str(h_file)])
     assert res.returncode == 0, res.stdout + res.stderr
 
 
