@@ -1,7 +1,7 @@
 """Command line: a thin shell over the pipeline stages.
 
 Exit status: 0 ok; 1 a bug; 2 invalid spec or arguments; 3 design infeasible or
-uncertified; 4 verification failed.
+uncertified, or an identified or linearised model refused; 4 verification failed.
 """
 from __future__ import annotations
 
@@ -73,7 +73,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     spec = _spec(args.spec)
     scenario = _scenario(spec, args.scenario)
     d = _design(spec)
-    run = _runner(args.backend, d)
+    plant = _plant(args, spec)
+    run = _runner(args.backend, d, plant)
     main = run(scenario, not args.no_ftc)
     with atomic_file(Path(args.out)) as tmp:
         main.write_csv(tmp)
@@ -83,23 +84,39 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         other = run(scenario, args.no_ftc)
         ftc, nominal = (other, main) if args.no_ftc else (main, other)
         with atomic_file(Path(args.plot)) as tmp:
-            plot_run(ftc, nominal, tmp.with_suffix(".png"), f"{spec.name}: {scenario.name}", d.mm.n)
+            plot_run(ftc, nominal, tmp.with_suffix(".png"), f"{spec.name}: {scenario.name}", d.mm.n,
+                     plant_states=plant.state_names if plant is not None else None)
             tmp.with_suffix(".png").replace(tmp)
         print(f"wrote {args.plot}")
     del simulate
     return 0
 
 
-def _runner(backend: str, d):
+def _runner(backend: str, d, plant=None):
     from .reference import simulate
 
     if backend == "python":
-        return lambda sc, ftc: simulate(d, sc, ftc=ftc)
+        return lambda sc, ftc: simulate(d, sc, ftc=ftc, plant=plant)
     from .build import compiled_controller
     from .reference import simulate_with
 
     lib = compiled_controller(d)
-    return lambda sc, ftc: simulate_with(lib, d, sc, ftc=ftc)
+    return lambda sc, ftc: simulate_with(lib, d, sc, ftc=ftc, plant=plant)
+
+
+def _plant(args: argparse.Namespace, spec):
+    """``--plant PLANT_SPEC``: the nonlinear plant of that spec's ``plant:`` section, sampled at SPEC's T."""
+    if not getattr(args, "plant", None):
+        return None
+    from .plant import NonlinearPlant
+
+    pspec = _spec(args.plant)
+    if pspec.plant is None:
+        raise UsageError(f"--plant: {args.plant} has no plant: section")
+    if pspec.sampling_time != spec.sampling_time:
+        raise UsageError(f"--plant: {args.plant} has sampling_time {pspec.sampling_time:g} s where {args.spec} "
+                         f"has {spec.sampling_time:g} s; the plant is integrated over the controller's T")
+    return NonlinearPlant(pspec.plant, spec.sampling_time)
 
 
 def cmd_generate(args: argparse.Namespace) -> int:
@@ -116,7 +133,7 @@ def cmd_verify(args: argparse.Namespace) -> int:
     from .verify import verify_spec
 
     spec = _spec(args.spec, args.precision)
-    report = verify_spec(_design(spec))
+    report = verify_spec(_design(spec), plant=_plant(args, spec))
     print(report.text())
     return 0 if report.ok else 4
 
@@ -145,6 +162,67 @@ def cmd_campaign(args: argparse.Namespace) -> int:
     return 0
 
 
+def _new_name(args: argparse.Namespace) -> str | None:
+    """The written spec's name: --name, else the --out file's stem when it is a valid spec name."""
+    import keyword
+    import re
+
+    from .spec import C_KEYWORDS, MAX_NAME
+
+    def valid(s: str) -> bool:
+        return bool(re.fullmatch(r"[A-Za-z][A-Za-z0-9_]*", s)) and len(s) <= MAX_NAME and \
+            s not in C_KEYWORDS and not keyword.iskeyword(s)
+
+    if args.name is not None:
+        if not valid(args.name):
+            raise UsageError(f"--name: '{args.name}' is not a C identifier of at most {MAX_NAME} characters "
+                             "that is not a keyword")
+        return args.name
+    stem = Path(args.out).stem if args.out else ""
+    return stem if valid(stem) else None
+
+
+def cmd_identify(args: argparse.Namespace) -> int:
+    from .identify import identify_spec, plot_fit, report, write_record
+    from .outputs import atomic_file
+
+    spec = _spec(args.spec)
+    new, ident, record = identify_spec(spec, Path(args.spec).read_text(encoding="utf-8"), data=args.data,
+                                       excite_plant=args.excite, name=_new_name(args), label=args.spec)
+    print(report(ident))
+    if args.record:
+        with atomic_file(Path(args.record)) as tmp:
+            write_record(record, tmp, spec.sampling_time,
+                         [f"input/output record of {Path(args.spec).name}: {record.source}",
+                          f"k: sample; t: time in s (T = {spec.sampling_time:g} s); u: input applied over "
+                          "[t, t + T); y: output measured at t"])
+        print(f"wrote {args.record}")
+    if args.plot:
+        with atomic_file(Path(args.plot)) as tmp:
+            plot_fit(ident, tmp.with_suffix(".png"), f"{spec.name}: identification", spec.sampling_time)
+            tmp.with_suffix(".png").replace(tmp)
+        print(f"wrote {args.plot}")
+    with atomic_file(Path(args.out)) as tmp:
+        tmp.write_text(new, encoding="utf-8")
+    print(f"wrote {args.out}")
+    return 0
+
+
+def cmd_linearize(args: argparse.Namespace) -> int:
+    from .linearize import linearize_spec, report
+    from .outputs import atomic_file
+
+    spec = _spec(args.spec)
+    new, models = linearize_spec(spec, Path(args.spec).read_text(encoding="utf-8"), args.max_offset,
+                                 _new_name(args), label=args.spec)
+    print(report(models))
+    if args.out:
+        with atomic_file(Path(args.out)) as tmp:
+            tmp.write_text(new, encoding="utf-8")
+        print(f"wrote {args.out}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     from . import __version__
 
@@ -166,6 +244,8 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--plot", metavar="FILE.png")
     c.add_argument("--backend", choices=("python", "c"), default="python",
                    help="controller that runs: the Python reference or the generated C")
+    c.add_argument("--plant", metavar="PLANT_SPEC.yaml",
+                   help="run against the plant: section of this spec instead of the multimodel")
     c.set_defaults(func=cmd_simulate)
     c = sub.add_parser("generate", help="design, render, compile and verify C into DIR")
     c.add_argument("spec")
@@ -181,7 +261,29 @@ def build_parser() -> argparse.ArgumentParser:
     c = sub.add_parser("verify", help="C against the Python reference on every scenario (exit 4 on mismatch)")
     c.add_argument("spec")
     c.add_argument("--precision", choices=("double", "float"), help="override the spec's precision")
+    c.add_argument("--plant", metavar="PLANT_SPEC.yaml",
+                   help="run against the plant: section of this spec instead of the multimodel")
     c.set_defaults(func=cmd_verify)
+    c = sub.add_parser("identify", help="fit the partial models by output error; write a complete spec "
+                                        "(exit 3 if the model is refused)")
+    c.add_argument("spec")
+    src = c.add_mutually_exclusive_group(required=True)
+    src.add_argument("--data", metavar="FILE.csv", help="a recorded input/output CSV (columns k, t, u, y)")
+    src.add_argument("--excite", action="store_true", help="record multi-level steps of the spec's plant: section")
+    c.add_argument("--out", metavar="NEW_SPEC.yaml", required=True)
+    c.add_argument("--name", help="the new spec's name (default: the --out file's stem, if a valid name)")
+    c.add_argument("--record", metavar="FILE.csv", help="also write the record used (with --excite)")
+    c.add_argument("--plot", metavar="FILE.png", help="measured against identified output")
+    c.set_defaults(func=cmd_identify)
+    c = sub.add_parser("linearize", help="Jacobian linearisation of the plant: section at the centers, ZOH "
+                                         "(exit 3 if it would drop an output offset)")
+    c.add_argument("spec")
+    c.add_argument("--out", metavar="NEW_SPEC.yaml", help="write the linearised spec")
+    c.add_argument("--name", help="the new spec's name (default: the --out file's stem, if a valid name)")
+    c.add_argument("--max-offset", type=float, default=1e-6, metavar="Y",
+                   help="largest output offset d_i = y_i* - G_i c_i that may be dropped, in units of y "
+                        "(default 1e-6)")
+    c.set_defaults(func=cmd_linearize)
     return p
 
 

@@ -608,13 +608,18 @@ def fit(record: Record, orders: Sequence[int], centers: Sequence[float], sigma: 
     ubx = np.inf * np.ones(len(x_init0))
     if act is not None:
         lo, hi = float(np.min(un[:n_train])), float(np.max(un[:n_train]))
-        gap = (hi - lo) / (10.0 * Nm)
+        # centers in the training range, at least range / (3 Nm) apart, and sigma in
+        # [range / (4 Nm), range / Nm]: wider activations make the partial models cancel each
+        # other (large opposite gains) instead of describing the plant locally
+        span = hi - lo
+        gap = span / (3.0 * Nm)
         for i in range(Nm - 1):
             g.append(act[i + 1] - act[i] - gap)
         x = ca.vertcat(th, act)
-        x_init0 = np.concatenate([x_init0, np.clip(cn, lo, hi), [np.clip(sn, gap, hi - lo)]])
-        lbx = np.concatenate([lbx, [lo] * Nm, [gap]])
-        ubx = np.concatenate([ubx, [hi] * Nm, [hi - lo]])
+        s_lo, s_hi = span / (4.0 * Nm), span / Nm
+        x_init0 = np.concatenate([x_init0, np.clip(cn, lo, hi), [np.clip(sn, s_lo, s_hi)]])
+        lbx = np.concatenate([lbx, [lo] * Nm, [s_lo]])
+        ubx = np.concatenate([ubx, [hi] * Nm, [s_hi]])
     nlp = {"x": x, "f": cost, "g": ca.vertcat(*g)}
     # Gauss-Newton Hessian 2 J^T J / N of the least-squares cost (the constraints are linear)
     jac = ca.jacobian(res, x)
@@ -746,3 +751,80 @@ def plot_fit(ident: Identified, path: Path, title: str, T: float) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=80)
     plt.close(fig)
+
+
+# --------------------------------------------------------------------------- the command
+
+
+def identify_spec(spec: Any, text: str, *, data: str | Path | None = None, excite_plant: bool = False,
+                  name: str | None = None, label: str | None = None) -> tuple[str, Identified, Record]:
+    """``mmdesign identify``: fit the partial models of ``spec`` and return the new spec's text.
+
+    ``text`` is the source of ``spec``; the new spec is that text with ``partial_models``
+    replaced (and ``name``, and ``activation`` when the centers are fitted), checked by
+    :func:`mmdesign.spec.parse_spec`. Raises :class:`ModelRefused` (exit status 3) for a model
+    above the NRMSE threshold or whose data missed the centers, and
+    :class:`mmdesign.errors.UsageError` (exit status 2) for settings that do not fit the spec.
+    """
+    from .errors import UsageError
+    from .spec import parse_spec
+
+    settings = spec.identification or IdentificationSpec()
+    orders = settings.orders or spec.orders
+    centers, sigma = spec.activation.centers, spec.activation.sigma
+    src = label or spec.source
+    if len(orders) != len(centers):
+        raise UsageError(f"{src}: identification.orders has {len(orders)} entries for {len(centers)} activation "
+                         "centers; give one order per center")
+    if excite_plant:
+        if spec.plant is None:
+            raise UsageError(f"{src}: --excite needs a plant: section in the spec (or use --data FILE.csv)")
+        plant = NonlinearPlant(spec.plant, spec.sampling_time)
+        c = spec.controller
+        record = excite(plant, settings.excite, (c.u_min, c.u_max), c.u_initial)
+        how = "--excite"
+    else:
+        assert data is not None
+        record = read_record(data, spec.sampling_time)
+        how = f"--data {Path(data).name}"
+    initial = None
+    if settings.initial == "spec":
+        if tuple(orders) != tuple(spec.orders):
+            raise UsageError(f"{src}: identification.initial is 'spec' but identification.orders {list(orders)} "
+                             f"differ from the partial models' orders {list(spec.orders)}")
+        initial = [(m.A, m.B, m.C) for m in spec.partial_models]
+    ident = fit(record, orders, centers, sigma, settings, initial)
+    check_identified(ident, settings.nrmse_max)
+    new = spec_text(ident, text, name, f"mmdesign identify {Path(src).name} {how}", spec.sha256,
+                    settings.fit_centers)
+    try:
+        parse_spec(new, "<identified spec>")
+    except SpecError as exc:
+        raise ModelRefused("the identified spec does not validate:\n" + str(exc) + "\n" + report(ident)) from None
+    return new, ident, record
+
+
+def spec_text(ident: Identified, text: str, name: str | None, command: str, sha256: str,
+              with_activation: bool) -> str:
+    """The source ``text`` with the identified partial models (and name, activation) in place."""
+    from .specwrite import activation_text, partial_models_text, rewrite
+
+    f = ident.figures
+    comments = [f"partial model {i} (center {c:.6g}): eigenvalues {_eig_text(m.eigenvalues)}, DC gain "
+                f"{m.dc_gain:.6g}" for i, (m, c) in enumerate(zip(ident.models, ident.centers))]
+    entries = {"partial_models": partial_models_text([(m.A, m.B, m.C) for m in ident.models], comments,
+                                                     head=f"identified by output error, orders "
+                                                          f"{[len(m.A) for m in ident.models]}")}
+    if name:
+        entries["name"] = f"name: {name}\n"
+    if with_activation:
+        entries["activation"] = activation_text(ident.centers, ident.sigma, "fitted with the partial models")
+    header = [
+        f"written by `{command}`; every section but partial_models"
+        + (", activation" if with_activation else "") + (" and name" if name else "") + " is the source's.",
+        f"Source sha256 {sha256[:16]}; data: {ident.record.source}.",
+        f"Validation NRMSE {f['nrmse_validation']:.4f}, RMSE {f['rmse_validation']:.4g}, peak error "
+        f"{f['peak_error']:.4g} at k = {int(f['peak_k'])}; training input range "
+        f"[{f['u_train_min']:.6g}, {f['u_train_max']:.6g}].",
+    ]
+    return rewrite(text, entries, header)

@@ -21,6 +21,7 @@ offset-free, so a linearised multimodel is written only when every |d_i| is with
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Sequence
 
 import casadi as ca
@@ -107,3 +108,42 @@ def check_offsets(models: Sequence[LocalModel], max_offset: float, unit_u: str =
             "the paper's offset-free form (1), which this tool's observer and templates implement, would drop "
             "them. Identify an offset-free multimodel instead (mmdesign identify SPEC --excite), or accept the "
             "misfit with a larger --max-offset\n" + report(models, unit_u, unit_y))
+
+
+def linearize_spec(spec, text: str, max_offset: float = DEFAULT_MAX_OFFSET, name: str | None = None,
+                   label: str | None = None) -> tuple[str, tuple[LocalModel, ...]]:
+    """``mmdesign linearize``: the local models at the spec's centers, as a new spec's text.
+
+    Raises :class:`ModelRefused` (exit status 3) when an offset above ``max_offset`` would be
+    dropped, :class:`mmdesign.errors.UsageError` (exit status 2) without a ``plant:`` section.
+    """
+    from .errors import SpecError, UsageError
+    from .identify import _eig_text
+    from .spec import parse_spec
+    from .specwrite import partial_models_text, rewrite
+
+    src = label or spec.source
+    if spec.plant is None:
+        raise UsageError(f"{src}: linearize needs a plant: section in the spec")
+    plant = NonlinearPlant(spec.plant, spec.sampling_time)
+    try:
+        models = linearize(plant, spec.activation.centers)
+    except ValueError as exc:
+        raise ModelRefused(f"linearisation failed: {exc}") from None
+    check_offsets(models, max_offset)
+    comments = [f"partial model {i} at u = {m.center:.6g}: eigenvalues {_eig_text(m.eigenvalues)}, DC gain "
+                f"{m.dc_gain:.6g}, dropped offset {m.offset:.3g}" for i, m in enumerate(models)]
+    entries = {"partial_models": partial_models_text([(m.A, m.B, m.C) for m in models], comments,
+                                                     head="Jacobian linearisation at the centers, ZOH")}
+    if name:
+        entries["name"] = f"name: {name}\n"
+    header = [f"written by `mmdesign linearize {Path(src).name}`; every section but partial_models"
+              + (" and name" if name else "") + " is the source's.",
+              f"Source sha256 {spec.sha256[:16]}; largest dropped output offset "
+              f"{max(abs(m.offset) for m in models):.3g} (--max-offset {max_offset:g})."]
+    new = rewrite(text, entries, header)
+    try:
+        parse_spec(new, "<linearised spec>")
+    except SpecError as exc:
+        raise ModelRefused("the linearised spec does not validate:\n" + str(exc)) from None
+    return new, models

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Sequence
 
 import matplotlib
 
@@ -12,11 +13,18 @@ import numpy as np  # noqa: E402
 from .reference import Trajectory  # noqa: E402
 
 
-def plot_run(ftc: Trajectory, nominal: Trajectory | None, path: Path, title: str, n_states: int) -> None:
+def plot_run(ftc: Trajectory, nominal: Trajectory | None, path: Path, title: str, n_states: int,
+             plant_states: Sequence[str] | None = None) -> None:
     """Write a PNG: outputs with and without compensation, control, fault and estimate,
-    every partial-model state with its estimate and error, and the active controller."""
+    every partial-model state with its estimate and error, and the active controller.
+
+    ``plant_states`` names the states of a plant that is not the multimodel (a ``plant:``
+    section): the multimodel's estimates are then drawn alone, and the plant's own states on
+    one more axis, since the two have no common coordinates.
+    """
     k = np.arange(ftc.steps)
-    rows = 4 + n_states
+    own = plant_states is None and ftc.x.shape[1] == n_states
+    rows = 4 + n_states + (0 if own else 1)
     fig, ax = plt.subplots(rows, 1, figsize=(9, 2.0 * rows), sharex=True)
     ax[0].plot(k, ftc.y_ref, "k--", lw=1, label="reference $y_c$")
     ax[0].plot(k, ftc.y_true, lw=1.2, label="true output, with FTC")
@@ -37,10 +45,20 @@ def plot_run(ftc: Trajectory, nominal: Trajectory | None, path: Path, title: str
     ax[2].legend(fontsize=7)
     for j in range(n_states):
         a = ax[3 + j]
-        a.plot(k, ftc.x[:, j], lw=1, label=f"$x_{{{j}}}$")
-        a.plot(k, ftc.xhat[:, j], "--", lw=1, label="estimate")
-        a.plot(k, ftc.x[:, j] - ftc.xhat[:, j], lw=0.8, label="error")
+        if own:
+            a.plot(k, ftc.x[:, j], lw=1, label=f"$x_{{{j}}}$")
+            a.plot(k, ftc.xhat[:, j], "--", lw=1, label="estimate")
+            a.plot(k, ftc.x[:, j] - ftc.xhat[:, j], lw=0.8, label="error")
+        else:
+            a.plot(k, ftc.xhat[:, j], "--", lw=1, label=f"multimodel estimate $\\hat x_{{{j}}}$")
         a.set_ylabel(f"state {j}")
+        a.legend(fontsize=6, loc="upper right")
+    if not own:
+        a = ax[3 + n_states]
+        names = list(plant_states or [f"x_{j}" for j in range(ftc.x.shape[1])])
+        for j in range(ftc.x.shape[1]):
+            a.plot(k, ftc.x[:, j], lw=1, label=names[j] if j < len(names) else f"x_{j}")
+        a.set_ylabel("plant states")
         a.legend(fontsize=6, loc="upper right")
     ax[-1].step(k, ftc.active, where="post")
     ax[-1].set_ylabel("active")

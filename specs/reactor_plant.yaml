@@ -1,19 +1,20 @@
-# The jacketed batch reactor from first principles: the plant that the paper's section 6.2
-# identifies a multimodel of (docs/identification.md). A complete spec: the `plant:` section
-# is the nonlinear model, `identification:` says how `mmdesign identify` fits a multimodel to
-# it, and the multimodel sections hold a *starting* multimodel (the paper's reactor models,
-# as in specs/reactor.yaml) so that `mmdesign check` validates the whole file. `make generate`
-# does not generate from this file; it generates from specs/reactor_identified.yaml, which
-# `mmdesign identify specs/reactor_plant.yaml --excite --out specs/reactor_identified.yaml`
-# writes from it.
+# The jacketed batch reactor from first principles, the plant of which the paper's section 6.2
+# identifies a multimodel (docs/identification.md). specs/reactor_plant.yaml is the source: its
+# `plant:` section is the nonlinear model, `identification:` says how `mmdesign identify` fits a
+# multimodel to it, and its partial_models are a starting multimodel (the paper's, as in
+# specs/reactor.yaml) so that the file is a complete spec that `mmdesign check` validates.
+# specs/reactor_identified.yaml is written from it by `make generate`, i.e.
+#   mmdesign identify specs/reactor_plant.yaml --excite --out specs/reactor_identified.yaml
+# and differs from it only in its name and its partial_models; `make generate` generates C
+# from the identified spec, not from the source.
 #
 # Units: temperatures in K above the ambient T_a = 293.15 K (20 degC), heating power Q in W,
 # time in s. Validity: the contents are methanol-like and boil at 64.7 degC, theta_r = 44.5 K,
-# which the steady state reaches at Q = 235 W (at 250 W it would be 67 degC). Above that the
-# model has no boiling (no latent heat, no reflux) and is wrong; keep the reactor below
-# theta_r = 44 K (steady inputs below about 230 W).
+# which the steady state reaches at Q = 235 W (at 250 W it would be 67 degC). The model has no
+# boiling (no latent heat, no reflux), so above that it is wrong: keep the reactor below
+# theta_r = 44 K, i.e. steady inputs below about 230 W (the excitation below stays there).
 name: reactor_plant
-description: Jacketed batch reactor, first-principles plant; a starting multimodel for identification
+description: Jacketed batch reactor (first-principles plant) and its multimodel, T = 120 s
 sampling_time: 120.0        # s
 plant:
   description: jacketed batch reactor; states in K above ambient, input the heating power in W
@@ -53,7 +54,7 @@ plant:
     theta_r: (UA_rj*(theta_j - theta_r) + Q_rxn - UA_lid*theta_r - Q_ev)/C_r
     theta_j: (Q - UA_rj*(theta_j - theta_r) - Q_out)/C_j
   output: theta_r           # the measured reactor temperature
-  integrator: {method: cvodes, abstol: 1.0e-10, reltol: 1.0e-10}   # or {method: rk, steps: 4}
+  integrator: {method: cvodes, abstol: 1.0e-12, reltol: 1.0e-12}   # or {method: rk, steps: 4}
 identification:
   orders: [2, 2, 1]         # per partial model, as the paper's
   nrmse_max: 0.08           # refuse a model whose validation NRMSE is above
@@ -66,8 +67,7 @@ identification:
     levels: [0.0, 230.0]    # W: below boiling (see the top)
     noise_std: 0.05         # K, measurement noise
     seed: 1
-# The starting multimodel: the paper's section 6.2 models (see specs/reactor.yaml).
-partial_models:
+partial_models:             # the starting multimodel: the paper's section 6.2 models
   - A: [[0.4581, 0.4871], [0.8951, 0.0680]]
     B: [[0.0008], [0.0210]]
     C: [[1.0, 0.0]]

@@ -1,0 +1,77 @@
+"""Linearisation at the centers: steady states, ZOH, the affine terms of the reactor refused,
+and an offset-free plant written as a complete spec."""
+from __future__ import annotations
+
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.linalg import expm
+
+from mmdesign.identify import ModelRefused
+from mmdesign.linearize import check_offsets, linearize, zoh
+from mmdesign.plant import NonlinearPlant, parse_plant
+
+from .conftest import ROOT, SPECS
+
+# Offset-free but nonlinear: the steady state is x1 = x2 = u at every input, so y* = G u with
+# G = 1 at every center, while the second time constant falls as the level rises.
+OFFSET_FREE_PLANT = textwrap.dedent("""\
+    plant:
+      parameters: {tau1: 2.0, tau2: 6.0}
+      input: u
+      states: {x1: 0.0, x2: 0.0}
+      derivatives:
+        x1: (u - x1)/tau1
+        x2: (x1 - x2)*(1 + 2*x2**2)/tau2
+      output: x2
+      integrator: {method: rk, steps: 8}
+    """)
+
+
+def _run(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "mmdesign", *args], capture_output=True, text=True, cwd=ROOT)
+
+
+def _reactor() -> NonlinearPlant:
+    return NonlinearPlant(parse_plant((SPECS / "reactor_plant.yaml").read_text()), 120.0)
+
+
+def test_reactor_local_models_have_the_offsets_of_the_notes():
+    models = linearize(_reactor(), [40.0, 125.0, 210.0])
+    assert [m.offset for m in models] == pytest.approx([1.2, 4.1, 7.0], abs=0.06)  # K (NOTES.md)
+    for m in models:
+        f = np.array(_reactor().rhs()(m.x_ss, m.center)).ravel()
+        assert np.max(np.abs(f)) < 1e-9  # a steady state
+        assert m.y_ss == pytest.approx(m.dc_gain * m.center + m.offset, abs=1e-12)
+    with pytest.raises(ModelRefused) as exc:
+        check_offsets(models, 1e-6)
+    assert exc.value.exit_status == 3
+    assert "[1.2, 4.126, 6.95]" in str(exc.value) and "affine" in str(exc.value)
+
+
+def test_zoh_is_exact_for_a_linear_system():
+    Ac = np.array([[-0.3, 0.1], [0.0, -0.05]])
+    Bc = np.array([0.2, 1.0])
+    A, B = zoh(Ac, Bc, 3.0)
+    np.testing.assert_allclose(A, expm(3.0 * Ac), rtol=1e-12)
+    np.testing.assert_allclose(B, np.linalg.solve(Ac, (expm(3.0 * Ac) - np.eye(2)) @ Bc), rtol=1e-10)
+
+
+def test_local_model_predicts_a_small_step_of_the_plant():
+    plant = _reactor()
+    (m,) = linearize(plant, [125.0])
+    x1 = np.array(plant.update()(m.x_ss, 125.0 + 1.0)).ravel()
+    np.testing.assert_allclose(x1 - m.x_ss, m.B * 1.0, rtol=1e-3, atol=1e-9)
+
+
+def test_offset_free_plant_has_zero_offsets_and_level_dependent_poles():
+    plant = NonlinearPlant(parse_plant(OFFSET_FREE_PLANT), 1.0)
+    models = linearize(plant, [0.2, 0.5, 0.8])
+    check_offsets(models, 1e-9)  # nothing to drop
+    assert all(m.dc_gain == pytest.approx(1.0, abs=1e-12) for m in models)
+    slow = [abs(m.eigenvalues).max() for m in models]
+    assert slow[0] > slow[1] > slow[2]  # x2 is faster at higher levels
