@@ -2,9 +2,10 @@
 
 Each spec is written as YAML text and read by :func:`mmdesign.spec.parse_spec`, so it is
 validated exactly like a user's spec. The models: A_i random with its spectral radius drawn in
-[0.5, 0.9] (rescaled), B_i and C_i standard normal; activation centers evenly spread over
-[0, 1] with sigma = 1/Nm; u in [0, 1]; the decay rate a fraction (0.9) of the bound
-(1 - rho_max^2)/2 that no synthesis can pass (docs/method.md, "Decay-rate bound").
+[0.5, 0.9] (rescaled), B_i standard normal, C_i standard normal rescaled to a DC gain in
+[0.5, 2]; activation centers evenly spread over [0, 1] with sigma = 1/Nm; u in [0, 1]; the
+decay rate a fraction (0.9) of the bound (1 - rho_max^2)/2 that no synthesis can pass
+(docs/method.md, "Decay-rate bound").
 """
 from __future__ import annotations
 
@@ -34,10 +35,15 @@ def synthetic_yaml(Nm: int, order: int = 4, seed: int = 0, synthesis: str = "lmi
     for _ in range(Nm):
         A = _stable_matrix(rng, order)
         B = rng.standard_normal(order)
-        C = rng.standard_normal(order)
-        while abs(_dc_gain(A, B, C)) < 0.05:  # keep the integral action well posed (nonzero DC gain)
+        # a DC gain in [0.5, 2] for every model (a monotone static map: references inside the blend's
+        # range are reached with u inside [0, 1]), from a C_i that needs at most a 5x rescaling (a C_i
+        # scaled up far would give output transients far larger than the steady state)
+        while True:
             C = rng.standard_normal(order)
-        models.append((A, B, C))
+            scale = rng.uniform(0.5, 2.0) / _dc_gain(A, B, C)
+            if 0.2 <= abs(scale) <= 5.0:
+                break
+        models.append((A, B, C * scale))
     rho_max = max(float(np.max(np.abs(np.linalg.eigvals(A)))) for A, _, _ in models)
     alpha = DECAY_FRACTION * (1.0 - rho_max ** 2) / 2.0
     centers = [float(c) for c in np.linspace(0.0, 1.0, Nm)] if Nm > 1 else [0.5]
@@ -81,3 +87,10 @@ def synthetic_spec(Nm: int, order: int = 4, seed: int = 0, synthesis: str = "lmi
 
 def rho_max(spec: Spec) -> float:
     return max(float(np.max(np.abs(np.linalg.eigvals(m.A)))) for m in spec.partial_models)
+
+
+def with_synthesis(spec: Spec, synthesis: str) -> Spec:
+    """The same spec with another ``observer.synthesis`` (any name registered in SOLVERS)."""
+    import dataclasses
+
+    return dataclasses.replace(spec, observer=dataclasses.replace(spec.observer, synthesis=synthesis))
