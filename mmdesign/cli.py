@@ -68,7 +68,6 @@ def _scenario(spec, name: str | None):
 def cmd_simulate(args: argparse.Namespace) -> int:
     from .outputs import atomic_file
     from .plots import plot_run
-    from .reference import simulate
 
     spec = _spec(args.spec)
     scenario = _scenario(spec, args.scenario)
@@ -88,7 +87,6 @@ def cmd_simulate(args: argparse.Namespace) -> int:
                      plant_states=plant.state_names if plant is not None else None)
             tmp.with_suffix(".png").replace(tmp)
         print(f"wrote {args.plot}")
-    del simulate
     return 0
 
 

@@ -45,6 +45,8 @@ def environment(precision: str = "double") -> jinja2.Environment:
         autoescape=False,
     )
     env.filters["r"] = lambda x: c_literal(x, precision)
+    env.filters["nonzero"] = lambda v: bool(np.any(np.asarray(v, dtype=float) != 0.0))
+    env.tests["nonzero"] = env.filters["nonzero"]
     env.filters["c_double"] = lambda x: c_literal(x, "double")
     return env
 
@@ -74,6 +76,7 @@ def context(d: Design, precision: str | None = None) -> dict:
     return {
         "name": spec.name, "NAME": spec.name.upper(), "version": __version__, "sha256": spec.sha256,
         "real": real, "exp": "exp" + suffix, "fmin": "fmin" + suffix, "fmax": "fmax" + suffix,
+        "fabs": "fabs" + suffix, "input_limit": ctrl.input_limit, "input_limit_text": f"{ctrl.input_limit:g}",
         "Nm": mm.Nm, "n": mm.n, "orders": list(spec.orders), "blocks": blocks,
         "ke": [b.k_e for b in d.bank], "keT": [b.k_e * mm.T for b in d.bank],
         "centers": mm.centers.tolist(), "Kbar": g.Kbar.tolist(), "E_f": float(g.Ebar[-1]),

@@ -21,7 +21,7 @@ class Problem:
     def format(self, file: str) -> str:
         """``FILE:LINE:COL: <field path>: <what is wrong>, expected <what>``."""
         where = f"{file}:{self.line}:{self.col}"
-        field = self.path or "<top level>"
+        field = self.path or "<document>"
         return f"{where}: {field}: {self.message}, expected {self.expected}"
 
 

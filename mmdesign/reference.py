@@ -15,7 +15,8 @@ reproduce sample by sample. One call is one sample k (docs/method.md, "timing"):
 6. e_pi(k) = y~(k) - y-hat_ci(k) with the fictitious reference (51); J_i(k) by (50)
 7. mu(nu_k) = mu(u(k)); z(k+1) = N(k+1) z(k) + G(k+1) u(k) + L(k+1) y(k) ..... eq. (25)
 
-A non-finite y(k) or y_c(k) leaves the state unchanged and holds u(k) = u(k-1).
+A y(k) or y_c(k) that is NaN or beyond +-input_limit leaves the state unchanged and holds
+u(k) = u(k-1) (finite but huge values would overflow inside the observer).
 """
 from __future__ import annotations
 
@@ -31,7 +32,7 @@ from .design import Design
 from .model import activations, plant_functions
 from .spec import Scenario
 
-STATUS_INPUT_INVALID = 1  # y_meas or y_ref not finite: u held, observer not updated
+STATUS_INPUT_INVALID = 1  # y_meas or y_ref NaN or beyond input_limit: u held, observer not updated
 STATUS_SATURATED = 2  # the selected law was clipped to [u_min, u_max]
 STATUS_INTEGRATOR_HELD = 4  # anti-windup held the integrator this sample
 
@@ -162,7 +163,7 @@ def controller_step(d: Design) -> ca.Function:
     s_next = ca.vertcat(z_next, e, u, f_hat, idx, since_next, S_new, J_new)
     status = saturated * STATUS_SATURATED + windup * STATUS_INTEGRATOR_HELD
 
-    valid = ca.logic_and(ca.fabs(y) < ca.inf, ca.fabs(yc) < ca.inf)
+    valid = ca.logic_and(ca.fabs(y) <= ctrl.input_limit, ca.fabs(yc) <= ctrl.input_limit)  # false for NaN
     held = lambda a, b: ca.if_else(valid, a, b)  # noqa: E731
     outs = [held(s_next, s), held(u, u_prev), held(f_hat, s[lay.f_hat]), held(idx, s[lay.active]),
             held(status, STATUS_INPUT_INVALID), held(xhat, z), held(ca.vertcat(*u_law), ca.SX.zeros(Nm)),

@@ -75,6 +75,7 @@ class ControllerSpec:
     u_min: float
     u_max: float
     u_initial: float
+    input_limit: float = 1e9  # |y_meas| or |y_ref| beyond it is an invalid input, like NaN
 
 
 @dataclass(frozen=True)
@@ -191,7 +192,7 @@ _SCHEMA: dict[tuple[str, ...], tuple[set[str], set[str]]] = {
     ("activation",): ({"variable", "centers", "sigma"}, set()),
     ("fault",): ({"F"}, set()),
     ("observer",): ({"decay_rate"}, {"synthesis"}),
-    ("controller",): ({"Q", "R", "u_min", "u_max", "u_initial"}, set()),
+    ("controller",): ({"Q", "R", "u_min", "u_max", "u_initial"}, {"input_limit"}),
     ("supervisor",): ({"zeta", "beta", "delta"}, {"hysteresis", "dwell"}),
     ("scenarios", "*"): ({"name", "steps", "reference"}, {"fault", "noise_std", "seed", "x0", "description"}),
     ("scenarios", "*", "fault"): ({"shape", "start", "magnitude"}, {"stop", "duration", "period", "duty"}),
@@ -776,15 +777,19 @@ def _read_controller(ck: _Checker, models: tuple[PartialModel, ...] | None) -> C
     u_min = ck.number(base + ("u_min",), what="a finite lower input limit")
     u_max = ck.number(base + ("u_max",), what="a finite upper input limit")
     u0 = ck.number(base + ("u_initial",), what="a finite initial input")
+    limit = 1e9
+    if "input_limit" in ck.get(base):
+        limit = ck.number(base + ("input_limit",), low=0.0, low_open=True, high=1e30,
+                          what="an input limit > 0 (output units), at most 1e30")
     if u_min is not None and u_max is not None and u_min >= u_max:
         ck.fail(base + ("u_max",), f"u_max = {u_max:g} is not above u_min = {u_min:g}", "u_min < u_max")
         ok = False
     elif u0 is not None and u_min is not None and u_max is not None and not u_min <= u0 <= u_max:
         ck.fail(base + ("u_initial",), f"is {u0:g}, outside the limits", f"u_initial in [{u_min:g}, {u_max:g}]")
         ok = False
-    if not ok or None in (R, u_min, u_max, u0) or len(Qs) != len(models or ()):
+    if not ok or None in (R, u_min, u_max, u0, limit) or len(Qs) != len(models or ()):
         return None
-    return ControllerSpec(tuple(Qs), R, u_min, u_max, u0)  # type: ignore[arg-type]
+    return ControllerSpec(tuple(Qs), R, u_min, u_max, u0, limit)  # type: ignore[arg-type]
 
 
 def augmented_pair(m: PartialModel, T: float) -> tuple[np.ndarray, np.ndarray]:

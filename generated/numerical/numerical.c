@@ -46,6 +46,7 @@ static const numerical_real_t NUMERICAL_SIGMA2 = 0.16000000000000003;  /* sigma^
 static const numerical_real_t NUMERICAL_U_MIN = 0.0;
 static const numerical_real_t NUMERICAL_U_MAX = 1.0;
 static const numerical_real_t NUMERICAL_U_INITIAL = 0.0;
+static const numerical_real_t NUMERICAL_INPUT_LIMIT = 1000000000.0;  /* |y|, |y_c| beyond: invalid */
 static const numerical_real_t NUMERICAL_DECAY = 0.90483741803595952;  /* exp(-delta), eq. (50) */
 static const numerical_real_t NUMERICAL_ZETA = 1.0;
 static const numerical_real_t NUMERICAL_BETA = 1.0;
@@ -165,8 +166,9 @@ void numerical_step(numerical_state_t *s, numerical_real_t y_meas, numerical_rea
     int active;
     unsigned int i;
 
-    if ((isfinite(y_meas) == 0) || (isfinite(y_ref) == 0)) {
-        /* Invalid measurement or reference: hold u(k) = u(k-1), do not update the observer. */
+    if (!(fabs(y_meas) <= NUMERICAL_INPUT_LIMIT) || !(fabs(y_ref) <= NUMERICAL_INPUT_LIMIT)) {
+        /* Invalid measurement or reference (NaN, infinite, or beyond the input limit, where the
+         * observer could overflow): hold u(k) = u(k-1), do not update the observer. */
         out->u = s->u_prev;
         out->f_hat = s->f_hat_prev;
         out->active = s->active_prev;

@@ -24,7 +24,7 @@ extern "C" {
 #define NUMERICAL_NX 6u   /* augmented states: n + the sensor fault, eq. (13) */
 
 /* Bits of numerical_out_t.status */
-#define NUMERICAL_STATUS_INPUT_INVALID 1u  /* y_meas or y_ref not finite: u(k) = u(k-1), state held */
+#define NUMERICAL_STATUS_INPUT_INVALID 1u  /* y_meas or y_ref NaN or beyond +-1e+09: u(k) = u(k-1), state held */
 #define NUMERICAL_STATUS_SATURATED 2u      /* the active law was clipped to [u_min, u_max] */
 #define NUMERICAL_STATUS_INTEGRATOR_HELD 4u  /* anti-windup held the integrator this sample */
 

@@ -53,6 +53,7 @@ static const reactor_real_t REACTOR_SIGMA2 = 3600.0;  /* sigma^2, eq. (3) */
 static const reactor_real_t REACTOR_U_MIN = 0.0;
 static const reactor_real_t REACTOR_U_MAX = 250.0;
 static const reactor_real_t REACTOR_U_INITIAL = 0.0;
+static const reactor_real_t REACTOR_INPUT_LIMIT = 1000000000.0;  /* |y|, |y_c| beyond: invalid */
 static const reactor_real_t REACTOR_DECAY = 0.90483741803595952;  /* exp(-delta), eq. (50) */
 static const reactor_real_t REACTOR_ZETA = 1.0;
 static const reactor_real_t REACTOR_BETA = 1.0;
@@ -176,8 +177,9 @@ void reactor_step(reactor_state_t *s, reactor_real_t y_meas, reactor_real_t y_re
     int active;
     unsigned int i;
 
-    if ((isfinite(y_meas) == 0) || (isfinite(y_ref) == 0)) {
-        /* Invalid measurement or reference: hold u(k) = u(k-1), do not update the observer. */
+    if (!(fabs(y_meas) <= REACTOR_INPUT_LIMIT) || !(fabs(y_ref) <= REACTOR_INPUT_LIMIT)) {
+        /* Invalid measurement or reference (NaN, infinite, or beyond the input limit, where the
+         * observer could overflow): hold u(k) = u(k-1), do not update the observer. */
         out->u = s->u_prev;
         out->f_hat = s->f_hat_prev;
         out->active = s->active_prev;

@@ -1,0 +1,88 @@
+"""Random specs from hypothesis through the whole pipeline (issue 5): each one either verifies
+or is refused with a clean error (SpecError, DesignError); none ends in another exception or
+in C that does not compile (BuildError)."""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from mmdesign.errors import DesignError, SpecError
+from mmdesign.pipeline import generate
+from mmdesign.reference import STATUS_INPUT_INVALID, controller_step, initial_state
+from mmdesign.spec import parse_spec
+
+from .conftest import SPECS, require_tool
+
+number = st.one_of(st.floats(-2, 2), st.sampled_from([0.0, 1e-9, -1e-9, 1e6, 0.999, -1.0]))
+
+
+@st.composite
+def spec_texts(draw) -> str:
+    Nm = draw(st.integers(1, 4))
+    models = []
+    for _ in range(Nm):
+        n = draw(st.integers(1, 4))
+        scale = draw(st.sampled_from([0.0, 0.5, 0.95, 1.2]))  # includes unstable and nilpotent models
+        A = np.array(draw(st.lists(st.lists(number, min_size=n, max_size=n), min_size=n, max_size=n)))
+        rho = max(np.max(np.abs(np.linalg.eigvals(A))), 1e-12) if np.all(np.isfinite(A)) else 1.0
+        A = (A * scale / rho).round(8)
+        B = [[draw(number)] for _ in range(n)]
+        C = [[draw(number) for _ in range(n)]]
+        models.append(f"  - {{A: {A.tolist()}, B: {B}, C: {C}}}")
+    centers = sorted(set(draw(st.lists(st.floats(0, 1), min_size=Nm, max_size=Nm))))
+    sigma = draw(st.sampled_from([0.05, 0.3, 2.0]))
+    F = draw(st.sampled_from([1.0, -2.0, 0.5]))
+    alpha = draw(st.sampled_from(["0.01", "0.2", "0.45"]))  # 'max' (a bisection) is tested elsewhere
+    hyst = draw(st.sampled_from(["", ", hysteresis: 0.1, dwell: 3"]))
+    x0 = [[0.1] * len(eval(m.split("B: ")[1].split(", C:")[0])) for m in models]  # noqa: S307 (own text)
+    return f"""name: rnd
+sampling_time: {draw(st.sampled_from([0.1, 1.0, 60.0]))}
+partial_models:
+{chr(10).join(models)}
+activation: {{variable: u, centers: {centers}, sigma: {sigma}}}
+fault: {{F: {F}}}
+observer: {{decay_rate: {alpha}}}
+controller: {{Q: {{state: 1.0, integral: 0.1}}, R: 1.0, u_min: -1.0, u_max: 1.0, u_initial: 0.0}}
+supervisor: {{zeta: 1.0, beta: 1.0, delta: 0.2{hyst}}}
+scenarios:
+  - {{name: run, steps: 120, reference: [[0, 0.1], [60, -0.1]], fault: {{shape: step, start: 30, magnitude: 0.05}},
+     noise_std: 0.001, seed: 1, x0: {x0}}}
+"""
+
+
+@settings(max_examples=20, deadline=None, suppress_health_check=list(HealthCheck))
+@given(spec_texts())
+def test_random_specs_verify_or_are_refused_cleanly(tmp_path_factory, text):
+    require_tool("gcc")
+    out = tmp_path_factory.mktemp("gen") / "rnd"
+    try:
+        spec = parse_spec(text, "rnd.yaml")
+        report = generate(spec, out)
+    except (SpecError, DesignError) as exc:
+        assert str(exc).strip()
+        assert not out.exists()
+        return
+    assert "verified" in report
+    assert sorted(p.name for p in out.iterdir()) == ["README.md", "design.json", "rnd.c", "rnd.h"]
+
+
+def test_compensation_off_is_the_string_off():
+    """YAML 1.1 reads a bare `off` as false; the spec contract says `compensation: off`."""
+    text = (SPECS / "numerical.yaml").read_text().replace("fault: {F: 1.0}", "fault: {F: 1.0}\ncompensation: off")
+    assert parse_spec(text).compensation == "off"
+
+
+def test_measurement_beyond_the_input_limit_is_invalid(designs):
+    d = designs["numerical"]
+    limit = d.spec.controller.input_limit
+    step = controller_step(d)
+    s = initial_state(d)
+    for y in (limit * 1.5, -limit * 1.5, 1e308):
+        out = step(s, y, 0.2, 1.0)
+        assert int(out[4]) == STATUS_INPUT_INVALID and np.array_equal(np.array(out[0]).ravel(), s)
+    assert int(step(s, limit, 0.2, 1.0)[4]) != STATUS_INPUT_INVALID
+    small = dataclasses.replace(d.spec.controller, input_limit=0.5)
+    assert small.input_limit == 0.5
