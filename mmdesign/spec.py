@@ -13,12 +13,16 @@ import math
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
 
 from .errors import Problem, SpecError
 from .yamlpos import Located, YamlSyntaxError, load_located
+
+if TYPE_CHECKING:  # read lazily by _read_spec, only when the spec has these sections
+    from .identify import IdentificationSpec
+    from .plant import NonlinearPlantSpec
 
 # Documented size limits (docs/spec.md). Beyond them the LMI design is slow and
 # the generated tables large; they are refused rather than attempted.
@@ -164,6 +168,8 @@ class Spec:
     compensation: str = "always"
     source: str = "<string>"
     sha256: str = ""
+    plant: NonlinearPlantSpec | None = None  # the optional plant: section (mmdesign.plant)
+    identification: IdentificationSpec | None = None  # the optional identification: section
 
     @property
     def Nm(self) -> int:
@@ -187,7 +193,7 @@ DOCUMENT = "<document>"  # field path of problems about the whole file (no space
 _SCHEMA: dict[tuple[str, ...], tuple[set[str], set[str]]] = {
     # path pattern (with '*' for list items): (required keys, optional keys)
     (): ({"name", "sampling_time", "partial_models", "activation", "fault", "observer", "controller",
-          "supervisor"}, {"scenarios", "precision", "compensation", "description"}),
+          "supervisor"}, {"scenarios", "precision", "compensation", "description", "plant", "identification"}),
     ("partial_models", "*"): ({"A", "B", "C"}, {"name"}),
     ("activation",): ({"variable", "centers", "sigma"}, set()),
     ("fault",): ({"F"}, set()),
@@ -487,7 +493,7 @@ def parse_spec(text: str, file: str = "<string>", sha256: str = "") -> Spec:
     if not isinstance(doc.data, dict):
         ck.fail((), f"the top level is {_kind(doc.data)}", "a mapping with the spec's keys")
     else:
-        spec = _read_spec(ck, file, sha256)
+        spec = _read_spec(ck, file, sha256, text)
         if not ck.problems and spec is not None:
             return spec
         if not ck.problems:  # a reader refused a value without saying why: a bug, but never a silent one
@@ -495,7 +501,7 @@ def parse_spec(text: str, file: str = "<string>", sha256: str = "") -> Spec:
     raise SpecError(file, sorted(ck.problems, key=lambda p: (p.line, p.col)))
 
 
-def _read_spec(ck: _Checker, file: str, sha256: str) -> Spec | None:
+def _read_spec(ck: _Checker, file: str, sha256: str, text: str = "") -> Spec | None:
     ck.section((), ())
     d = ck.doc.data
     name = _read_name(ck)
@@ -529,10 +535,37 @@ def _read_spec(ck: _Checker, file: str, sha256: str) -> Spec | None:
         supervisor = SupervisorSpec(*vals) if None not in vals else None  # type: ignore[arg-type]
     scenarios = _read_scenarios(ck, models) if "scenarios" in d else ()
     parts = (name, T, models, activation, F, observer, controller, supervisor, scenarios, precision, compensation)
-    if any(p is None for p in parts):
+    plant, identification, extra_ok = _read_plant_sections(ck, text, activation)
+    if any(p is None for p in parts) or not extra_ok:
         return None
     return Spec(name, T, models, activation, F, observer, controller, supervisor, scenarios,  # type: ignore[arg-type]
-                precision=precision, compensation=compensation, source=file, sha256=sha256)  # type: ignore[arg-type]
+                precision=precision, compensation=compensation, source=file, sha256=sha256,  # type: ignore[arg-type]
+                plant=plant, identification=identification)
+
+
+def _read_plant_sections(ck: _Checker, text: str, activation: Activation | None) -> tuple[Any, Any, bool]:
+    """The optional plant: and identification: sections (mmdesign.plant, mmdesign.identify)."""
+    d = ck.doc.data
+    plant = identification = None
+    ok = True
+    if "plant" in d:
+        from .plant import read_plant
+
+        plant, problems = read_plant(ck.doc, text)
+        ck.problems.extend(problems)
+        ok = plant is not None
+    if "identification" in d:
+        from .identify import read_identification
+
+        identification, problems = read_identification(ck.doc, text)
+        ck.problems.extend(problems)
+        ok = ok and identification is not None and not problems
+        if identification is not None and identification.orders and activation is not None \
+                and len(identification.orders) != len(activation.centers):
+            ck.fail(("identification", "orders"), f"has {len(identification.orders)} orders for "
+                    f"{len(activation.centers)} activation centers", "one order per activation center")
+            ok = False
+    return plant, identification, ok
 
 
 def _read_name(ck: _Checker) -> str | None:

@@ -75,3 +75,44 @@ def test_offset_free_plant_has_zero_offsets_and_level_dependent_poles():
     assert all(m.dc_gain == pytest.approx(1.0, abs=1e-12) for m in models)
     slow = [abs(m.eigenvalues).max() for m in models]
     assert slow[0] > slow[1] > slow[2]  # x2 is faster at higher levels
+
+
+def test_linearize_refuses_the_reactor_with_its_offsets():
+    res = _run("linearize", "specs/reactor_plant.yaml")
+    assert res.returncode == 3, res.stderr
+    assert "output offsets d_i = y_i* - G_i c_i = [1.2, 4.126, 6.95]" in res.stderr
+    assert "Traceback" not in res.stderr
+
+
+def test_linearize_writes_a_spec_when_the_offsets_are_accepted(tmp_path):
+    out = tmp_path / "reactor_linearized.yaml"
+    res = _run("linearize", "specs/reactor_plant.yaml", "--max-offset", "10", "--out", str(out))
+    assert res.returncode == 0, res.stderr
+    text = out.read_text()
+    assert "name: reactor_linearized" in text and "dropped offset 6.95" in text
+    assert _run("check", str(out)).returncode == 0
+
+
+def test_linearize_an_offset_free_plant_end_to_end(tmp_path):
+    """An offset-free nonlinear plant: linearize writes a spec that passes check and design."""
+    spec = (SPECS / "numerical.yaml").read_text()
+    spec = spec.replace("partial_models:", OFFSET_FREE_PLANT + "partial_models:", 1)
+    spec = "\n".join(ln for ln in spec.splitlines() if not ln.strip().startswith("x0:")) + "\n"  # orders change
+    src = tmp_path / "lin.yaml"
+    src.write_text(spec)
+    assert _run("check", str(src)).returncode == 0
+    out = tmp_path / "lin_local.yaml"
+    res = _run("linearize", str(src), "--out", str(out))
+    assert res.returncode == 0, res.stderr
+    offsets = [float(x.split("output offset d = ")[1]) for x in res.stdout.splitlines() if "output offset" in x]
+    assert len(offsets) == 2 and max(map(abs, offsets)) < 1e-12
+    from mmdesign.spec import load_spec
+
+    got = load_spec(out)
+    assert got.name == "lin_local" and got.orders == (2, 2) and got.plant is not None
+    plant = NonlinearPlant(got.plant, got.sampling_time)
+    for m, c in zip(got.partial_models, got.activation.centers):
+        (want,) = linearize(plant, [c])
+        np.testing.assert_array_equal(m.A, want.A)
+    res = _run("design", str(out), "--out", str(tmp_path / "d"))
+    assert res.returncode == 0, res.stderr
