@@ -87,7 +87,35 @@ def test_structured_synthesis_certifies_the_same_lmis(designs):
     assert solve_structured(d.mm, 0.0095) is None  # beyond (1 - 0.9906^2)/2 = 0.00934
 
 
-def test_lmi_solver_returns_none_beyond_the_bound(designs):
+def test_lmi_solver_certifies_nothing_beyond_the_bound(designs):
+    from mmdesign.design.uimo import SolverFailure
+
     d = designs["numerical"]
-    assert solve_lmi(d.mm, 0.16) is None
+    for alpha in (0.16, 0.2):  # beyond 0.14822: either no positive margin or a solver failure
+        try:
+            assert solve_lmi(d.mm, alpha) is None
+        except SolverFailure:
+            pass
     assert solve_lmi(d.mm, 0.14) is not None
+
+
+def test_solver_failure_beyond_the_bound_still_reports_the_largest_rate():
+    text = (SPECS / "numerical.yaml").read_text().replace("decay_rate: max", "decay_rate: 0.16")
+    with pytest.raises(DesignError, match="largest certified decay rate is 0.148"):
+        design(parse_spec(text, "n.yaml"))
+
+
+def test_solver_failure_is_a_design_error_that_says_what_to_try(monkeypatch):
+    """A numerical failure of the solver is reported as such (exit 3), not as infeasibility."""
+    import cvxpy as cp
+
+    def broken(self, *a, **kw):
+        raise cp.error.SolverError("Solver 'CLARABEL' failed. Try another solver.")
+
+    monkeypatch.setattr(cp.Problem, "solve", broken)
+    text = (SPECS / "numerical.yaml").read_text().replace("decay_rate: max", "decay_rate: 0.1")
+    with pytest.raises(DesignError) as exc:
+        design(parse_spec(text, "n.yaml"))
+    msg = str(exc.value)
+    assert "solver failed" in msg and "no decay rate could be certified" in msg
+    assert "lmi_reduced or structured" in msg

@@ -122,3 +122,21 @@ def test_c_switching_with_hysteresis_and_dwell_matches_python():
     assert report.ok, report.text()
     report = verify_design(_chatter_design(""))  # the chattering case too: active identical at every sample
     assert report.ok, report.text()
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_c_holds_u_and_flags_non_finite_measurements(designs, libs, name):
+    """The compiled C, not only the reference: NaN/inf inputs hold u(k-1), raise the flag, no NaN out."""
+    lib = libs[name]
+    lib.reset(True)
+    ref = designs[name].spec.scenarios[0].reference_signal()
+    u_prev = None
+    for k in range(60):
+        y = [np.nan, np.inf, -np.inf, 1e300][k % 4] if k % 7 == 3 else 0.5 * ref[k]
+        u, f_hat, active, status, xhat, u_i, J = lib.step(y, ref[k])
+        assert all(np.all(np.isfinite(v)) for v in (u, f_hat, xhat, u_i, J))
+        if k % 7 == 3:
+            assert status == STATUS_INPUT_INVALID and u == u_prev
+        else:
+            assert not status & STATUS_INPUT_INVALID
+        u_prev = u

@@ -11,7 +11,7 @@ from ..model import Multimodel, build_multimodel
 from ..spec import Spec
 from .certificate import Certificate, certify
 from .lq import LqGain, design_bank
-from .uimo import ObserverGains, bound_explanation, largest_feasible, solve_lmi, solve_structured
+from .uimo import ObserverGains, SolverFailure, bound_explanation, largest_feasible, solve_lmi, solve_structured
 from .uimo_fast import solve_lmi_reduced
 
 SOLVERS = {"lmi": solve_lmi, "structured": solve_structured, "lmi_reduced": solve_lmi_reduced}
@@ -30,24 +30,40 @@ class Design:
 
 
 def design_observer(mm: Multimodel) -> ObserverGains:
-    """Solve Theorem 1 at the spec's decay rate, or at the largest feasible one for 'max'."""
+    """Solve Theorem 1 at the spec's decay rate, or at the largest feasible one for 'max'.
+
+    A solver failure at the requested rate (Clarabel can fail numerically beyond the bound) is
+    followed by the bisection, so the message gives the largest certified rate when there is one."""
     obs = mm.spec.observer
     solve = SOLVERS[obs.synthesis]
+    failure: SolverFailure | None = None
     if obs.decay_rate is not None:
-        g = solve(mm, obs.decay_rate)
+        try:
+            g = solve(mm, obs.decay_rate)
+        except SolverFailure as exc:
+            g, failure = None, exc
         if g is not None:
             return g
-        best = largest_feasible(mm, solve)
-        if best is None:
-            raise DesignError(f"the LMIs (23)-(24) are infeasible for every decay rate: {bound_explanation(mm)}")
-        raise DesignError(
-            f"the LMIs (23)-(24) are infeasible at observer.decay_rate = {obs.decay_rate:g}; the largest "
-            f"certified decay rate is {best.alpha:.6g}, because {bound_explanation(mm)}. Set "
-            f"observer.decay_rate below {best.alpha:.6g} or to 'max'")
     best = largest_feasible(mm, solve)
     if best is None:
+        if failure is not None:
+            raise DesignError(
+                f"the LMI solver failed ({failure}) and no decay rate could be certified: "
+                f"{bound_explanation(mm)}. Try observer.synthesis: lmi_reduced or structured, or states "
+                "scaled to similar magnitudes")
         raise DesignError(f"the LMIs (23)-(24) are infeasible for every decay rate: {bound_explanation(mm)}")
-    return best
+    if obs.decay_rate is None:
+        return best
+    if best.alpha >= obs.decay_rate:  # the solver failed where a faster rate certifies
+        raise DesignError(
+            f"the LMI solver failed at observer.decay_rate = {obs.decay_rate:g} ({failure}), although "
+            f"{best.alpha:.6g} certifies; set observer.decay_rate to {best.alpha:.6g} or 'max', or try "
+            "observer.synthesis: lmi_reduced or structured")
+    note = " (the solver did not converge there)" if failure is not None else ""
+    raise DesignError(
+        f"the LMIs (23)-(24) are infeasible at observer.decay_rate = {obs.decay_rate:g}{note}; the largest "
+        f"certified decay rate is {best.alpha:.6g}, because {bound_explanation(mm)}. Set "
+        f"observer.decay_rate below {best.alpha:.6g} or to 'max'")
 
 
 def design(spec: Spec) -> Design:

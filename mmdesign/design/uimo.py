@@ -25,6 +25,13 @@ KAPPA = 1e6  # upper bound on X in the lmi synthesis (X >= I fixes the scale)
 MIN_MARGIN = 1e-7  # smallest LMI margin t that counts as feasible
 
 
+class SolverFailure(Exception):
+    """The conic solver itself failed (a numerical failure, not an infeasible alpha).
+
+    The lmi synthesis maximises a margin over a bounded set, so its problem is always feasible;
+    a solver error there is never a proof of infeasibility."""
+
+
 @dataclass(frozen=True)
 class ObserverGains:
     """Solution of Theorem 1: X-bar, S-bar, W-bar and the gains of eq. (25)."""
@@ -74,9 +81,11 @@ def solve_lmi(mm: Multimodel, alpha: float) -> ObserverGains | None:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             prob.solve(solver=cp.CLARABEL)
-    except (cp.error.SolverError, ArithmeticError, ValueError):
-        return None
-    if X.value is None or t.value is None or not np.isfinite(t.value) or t.value < MIN_MARGIN:
+    except (cp.error.SolverError, ArithmeticError, ValueError) as exc:
+        raise SolverFailure(f"Clarabel failed at alpha = {alpha:g} ({str(exc).splitlines()[0][:200]})") from None
+    if X.value is None or t.value is None or not np.isfinite(t.value):
+        raise SolverFailure(f"Clarabel returned no solution at alpha = {alpha:g} (status {prob.status})")
+    if t.value < MIN_MARGIN:
         return None
     Xv = 0.5 * (X.value + X.value.T)
     E = ebar_from_rank_condition(mm)
@@ -115,7 +124,10 @@ def largest_feasible(mm: Multimodel, solve, tol: float = 2e-5) -> ObserverGains 
     lo, hi, best = 0.0, 0.5, None
     while hi - lo > tol:
         mid = 0.5 * (lo + hi)
-        g = solve(mm, mid)
+        try:
+            g = solve(mm, mid)
+        except SolverFailure:  # counted as not certified at this alpha
+            g = None
         if g is not None:
             lo, best = mid, g
         else:
