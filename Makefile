@@ -3,7 +3,8 @@ PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
-SPECS := $(filter-out specs/reactor_plant.yaml,$(wildcard specs/*.yaml))
+IDENTIFIED := specs/reactor_identified.yaml
+SPECS := $(sort $(filter-out specs/reactor_plant.yaml,$(wildcard specs/*.yaml)) $(IDENTIFIED))
 
 .PHONY: all venv generate test bench firmware plots campaign clean
 
@@ -18,8 +19,14 @@ $(STAMP): pyproject.toml
 venv: $(STAMP)
 
 ## generate: design, render, compile and verify every spec in specs/ into generated/<name>/
-generate: $(STAMP)
+generate: $(STAMP) $(IDENTIFIED)
 	@for s in $(SPECS); do $(PY) -m mmdesign generate $$s || exit $$?; done
+
+# The identified reactor is rewritten only when its source or the identification code changes
+# (the run is seeded and deterministic: the same inputs give the same file). The excitation
+# record is kept as the recorded-data example, specs/data/reactor_excite.csv.
+$(IDENTIFIED): specs/reactor_plant.yaml mmdesign/identify.py mmdesign/plant.py mmdesign/specwrite.py mmdesign/expr.py | $(STAMP)
+	$(PY) -m mmdesign identify specs/reactor_plant.yaml --excite --out $@ --record specs/data/reactor_excite.csv
 
 ## test: the whole test suite
 test: $(STAMP)

@@ -118,3 +118,179 @@ def test_csv_problems_are_located(tmp_path):
             read_record(f, 1.0)
         p = exc.value.problems[0]
         assert (p.line, message in p.message or message in p.expected) == (line, True), (name, p)
+
+
+# --------------------------------------------------------------------------- the command
+
+
+def _with_identification(tmp_path: Path, section: str) -> Path:
+    """specs/reactor_plant.yaml with its identification: section replaced."""
+    text = (SPECS / "reactor_plant.yaml").read_text()
+    a, b = text.index("\nidentification:\n") + 1, text.index("\npartial_models:") + 1
+    path = tmp_path / "reactor_variant.yaml"
+    path.write_text(text[:a] + section + text[b:])
+    return path
+
+
+def test_identify_from_csv_reproduces_a_known_multimodel(tmp_path):
+    """Acceptance: data from a known multimodel plus noise; the written spec's multimodel predicts
+    the validation data within 2x the noise RMS."""
+    from mmdesign.spec import load_spec
+
+    data, y_true, (s, _) = _known_record(tmp_path)
+    out = tmp_path / "known_identified.yaml"
+    res = _run("identify", str(SPECS / "numerical.yaml"), "--data", str(data), "--out", str(out))
+    assert res.returncode == 0, res.stderr
+    got = load_spec(out)
+    assert got.name == "known_identified" and got.orders == s.orders
+    rec = read_record(data, s.sampling_time)
+    y_hat = simulate_multimodel([FittedModel(m.A, m.B, m.C) for m in got.partial_models], got.activation.centers,
+                                got.activation.sigma, rec.u)
+    v = slice(int(round(0.7 * rec.steps)), rec.steps)  # the default validation part
+    assert float(np.sqrt(np.mean((rec.y[v] - y_hat[v]) ** 2))) <= 2 * NOISE
+    assert "validation NRMSE" in res.stdout and "DC gain" in res.stdout and "eigenvalues" in res.stdout
+
+
+def test_reactor_identification_meets_the_threshold_and_is_reproducible(tmp_path):
+    """Acceptance: validation NRMSE <= 0.08; the same seed gives the same spec; and the shipped
+    specs/reactor_identified.yaml is what identify writes today (not stale)."""
+    outs = []
+    for run in ("a", "b"):
+        (tmp_path / run).mkdir()
+        out = tmp_path / run / "reactor_identified.yaml"
+        t0 = time.perf_counter()
+        res = _run("identify", "specs/reactor_plant.yaml", "--excite", "--out", str(out))
+        elapsed = time.perf_counter() - t0
+        assert res.returncode == 0, res.stderr
+        outs.append(out.read_text())
+    line = next(x for x in res.stdout.splitlines() if x.startswith("fit:"))
+    nrmse_val = float(line.split("validation NRMSE ")[1].split()[0])
+    iterations = int(next(x for x in res.stdout.splitlines() if x.startswith("IPOPT:")).split(", ")[1].split()[0])
+    print(f"\nreactor identification: {line}; {iterations} IPOPT iterations; whole command {elapsed:.1f} s")
+    assert nrmse_val <= 0.08
+    assert iterations <= 100
+    assert elapsed < 30.0  # the issue's bound, for the whole command (about 2 s here)
+    assert outs[0] == outs[1]
+    assert outs[0] == (SPECS / "reactor_identified.yaml").read_text(), "run `make generate` to refresh it"
+    assert _run("check", str(tmp_path / "a" / "reactor_identified.yaml")).returncode == 0
+
+
+def test_identify_from_the_shipped_record_gives_the_same_models(tmp_path):
+    out = tmp_path / "reactor_identified.yaml"
+    res = _run("identify", "specs/reactor_plant.yaml", "--data", "specs/data/reactor_excite.csv", "--out", str(out))
+    assert res.returncode == 0, res.stderr
+    block = lambda t: t[t.index("\npartial_models:"):t.index("\nactivation:")]  # noqa: E731
+    assert block(out.read_text()) == block((SPECS / "reactor_identified.yaml").read_text())
+
+
+@pytest.mark.parametrize("section,message", [
+    ("identification:\n  nrmse_max: 0.01\n  excite: {levels: [0.0, 230.0], noise_std: 0.05, seed: 1}\n",
+     "validation NRMSE 0.0"),
+    ("identification:\n  excite: {levels: [0.0, 100.0], noise_std: 0.05, seed: 1}\n",
+     "center 2 = 210 lies outside the training input range"),
+])
+def test_a_refused_model_exits_3_with_the_figures_and_writes_nothing(tmp_path, section, message):
+    spec = _with_identification(tmp_path, section)
+    out = tmp_path / "out.yaml"
+    res = _run("identify", str(spec), "--excite", "--out", str(out))
+    assert res.returncode == 3, res.stderr
+    assert message in res.stderr
+    for figure in ("validation NRMSE", "peak error", "input range covered", "eigenvalues", "DC gain", "iterations"):
+        assert figure in res.stderr
+    assert not out.exists() and "Traceback" not in res.stderr
+
+
+def test_identify_argument_and_data_errors_exit_2(tmp_path):
+    bad = tmp_path / "bad.csv"
+    bad.write_text("k,t,u,y\n0,0.0,1.0,x\n")
+    res = _run("identify", "specs/reactor_plant.yaml", "--data", str(bad), "--out", str(tmp_path / "o.yaml"))
+    assert res.returncode == 2 and f"{bad}:2:" in res.stderr
+    res = _run("identify", "specs/reactor.yaml", "--excite", "--out", str(tmp_path / "o.yaml"))
+    assert res.returncode == 2 and "plant: section" in res.stderr
+    res = _run("identify", "specs/reactor_plant.yaml", "--out", str(tmp_path / "o.yaml"))
+    assert res.returncode == 2  # neither --data nor --excite
+
+
+def test_hostile_plant_spec_is_refused_by_check_at_its_line(tmp_path):
+    text = (SPECS / "reactor_plant.yaml").read_text()
+    marker = tmp_path / "pwned"
+    bad = text.replace("    Q_ev: k_ev*(Psat_r - Psat_a)",
+                       f"    Q_ev: \"__import__('os').system('touch {marker}')\"")
+    spec = tmp_path / "hostile.yaml"
+    spec.write_text(bad)
+    res = _run("check", str(spec))
+    line = next(i for i, x in enumerate(bad.splitlines(), 1) if "__import__" in x)
+    assert res.returncode == 2 and f"hostile.yaml:{line}:" in res.stderr and "plant.definitions.Q_ev" in res.stderr
+    assert not marker.exists()
+
+
+# --------------------------------------------------------------------------- the identified reactor, verified
+
+
+@pytest.fixture(scope="module")
+def identified_design():
+    from mmdesign.design import design
+    from mmdesign.spec import load_spec
+
+    return design(load_spec(SPECS / "reactor_identified.yaml"))
+
+
+def test_identified_reactor_generates_and_verifies(tmp_path):
+    res = _run("generate", "specs/reactor_identified.yaml", "--out", str(tmp_path / "gen"))
+    assert res.returncode == 0, res.stderr
+    assert "verified" in res.stdout
+    assert sorted(p.name for p in (tmp_path / "gen").iterdir()) == [
+        "README.md", "design.json", "reactor_identified.c", "reactor_identified.h"]
+
+
+def test_c_and_python_agree_against_the_nonlinear_reactor(identified_design):
+    """Acceptance: the closed loop against reactor_plant.yaml with the C controller and with the
+    Python one agree to 1e-9 (relative to each signal's range) at every sample."""
+    from mmdesign.plant import NonlinearPlant
+    from mmdesign.spec import load_spec
+    from mmdesign.verify import verify_design
+
+    d = identified_design
+    plant = NonlinearPlant(load_spec(SPECS / "reactor_plant.yaml").plant, d.spec.sampling_time)
+    report = verify_design(d, plant=plant)
+    print("\n" + report.text())
+    assert report.ok and all(r.tolerance == 1e-9 for r in report.runs)
+    assert len(report.runs) == 2 * len(d.spec.scenarios)
+
+
+def test_simulate_against_the_nonlinear_plant_with_both_backends(tmp_path):
+    from mmdesign.reference import Trajectory  # noqa: F401  (the CSV columns are Trajectory.columns)
+
+    runs = {}
+    for backend in ("python", "c"):
+        out = tmp_path / f"{backend}.csv"
+        args = ["simulate", "specs/reactor_identified.yaml", "--plant", "specs/reactor_plant.yaml",
+                "--backend", backend, "--out", str(out)]
+        if backend == "python":
+            args += ["--plot", str(tmp_path / "run.png")]
+        res = _run(*args)
+        assert res.returncode == 0, res.stderr
+        import csv
+
+        with open(out) as fh:
+            rows = list(csv.DictReader(fh))
+        runs[backend] = {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}
+    py, c = runs["python"], runs["c"]
+    assert "x_1" in py and "x_2" not in py  # the plant's own two states
+    for key in ("u", "y_true", "f_hat"):
+        scale = max(np.ptp(py[key]), 1e-3)
+        assert np.max(np.abs(py[key] - c[key])) <= 1e-9 * scale, key
+    assert np.array_equal(py["active"], c["active"])
+    assert (tmp_path / "run.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_committed_identified_sources_are_not_stale(identified_design):
+    """generated/reactor_identified/ must equal a fresh render (make generate refreshes it)."""
+    from mmdesign.codegen import render
+    from mmdesign.design.artifact import design_json
+
+    d = identified_design
+    fresh = render(d) | {"design.json": design_json(d)}
+    folder = ROOT / "generated" / "reactor_identified"
+    for fname, text in fresh.items():
+        assert (folder / fname).read_text() == text, f"generated/reactor_identified/{fname} is stale: make generate"

@@ -1,0 +1,114 @@
+# mmdesign: written by `mmdesign identify reactor_plant.yaml --excite`; every section but partial_models and name is the source's.
+# mmdesign: Source sha256 4aad0d0e09e0357c; data: excitation of the plant (seed 1, 1800 samples, levels in [0, 230], holds of 30-120 samples, noise 0.05).
+# mmdesign: Validation NRMSE 0.0660, RMSE 0.6274, peak error 2.293 at k = 1480; training input range [0, 220.551].
+# The jacketed batch reactor from first principles, the plant of which the paper's section 6.2
+# identifies a multimodel (docs/identification.md). specs/reactor_plant.yaml is the source: its
+# `plant:` section is the nonlinear model, `identification:` says how `mmdesign identify` fits a
+# multimodel to it, and its partial_models are a starting multimodel (the paper's, as in
+# specs/reactor.yaml) so that the file is a complete spec that `mmdesign check` validates.
+# specs/reactor_identified.yaml is written from it by `make generate`, i.e.
+#   mmdesign identify specs/reactor_plant.yaml --excite --out specs/reactor_identified.yaml
+# and differs from it only in its name and its partial_models; `make generate` generates C
+# from the identified spec, not from the source.
+#
+# Units: temperatures in K above the ambient T_a = 293.15 K (20 degC), heating power Q in W,
+# time in s. Validity: the contents are methanol-like and boil at 64.7 degC, theta_r = 44.5 K,
+# which the steady state reaches at Q = 235 W (at 250 W it would be 67 degC). The model has no
+# boiling (no latent heat, no reflux), so above that it is wrong: keep the reactor below
+# theta_r = 44 K, i.e. steady inputs below about 230 W (the excitation below stays there).
+name: reactor_identified
+description: Jacketed batch reactor (first-principles plant) and its multimodel, T = 120 s
+sampling_time: 120.0        # s
+plant:
+  description: jacketed batch reactor; states in K above ambient, input the heating power in W
+  parameters:
+    T_a: 293.15             # K, ambient
+    C_r: 10.7e3             # J/K, heat capacity of the contents
+    C_j: 12.5e3             # J/K, jacket and heating loop
+    hA_i0: 30.0             # W/K, inner film conductance at T_a
+    R_wj: 1/40              # K/W, wall resistance
+    B_mu: 2900.0            # K, viscosity: mu(T)/mu(T_a) = exp(B_mu (1/T - 1/T_a))
+    UA_lid: 0.6             # W/K, loss through the lid
+    A_o: 0.35               # m^2, outer jacket surface
+    L: 0.3                  # m, its height (natural convection)
+    eps: 0.9                # emissivity of the jacket
+    k_ev: 0.06              # W/mmHg, evaporation loss through the condenser vent
+    Qr_ref: 15.0            # W, reaction heat at T_ref
+    Ea: 60.0e3              # J/mol, activation energy
+    T_ref: 333.15           # K
+    R: 8.314                # J/(mol K)
+    sigma_SB: 5.670374419e-8  # W/(m^2 K^4)
+    Psat_a: 10**(8.08097 - 1582.271/(239.726 + T_a - 273.15))   # mmHg, methanol at T_a (Antoine)
+  input: Q                  # W, in [0, 250]
+  states:                   # initial values: at ambient
+    theta_r: 0.0            # K, contents
+    theta_j: 0.0            # K, jacket
+  definitions:              # evaluated in order
+    T_r: T_a + theta_r
+    T_j: T_a + theta_j
+    mu_ratio: exp(B_mu*(1/T_r - 1/T_a))
+    UA_rj: 1/(1/(hA_i0*mu_ratio**(-1/3)) + R_wj)                   # W/K, jacket to contents
+    h_nc: 1.42*(sqrt(theta_j**2 + 1)/L)**0.25                      # W/(m^2 K), natural convection
+    Q_out: A_o*(h_nc*theta_j + eps*sigma_SB*(T_j**4 - T_a**4))     # W, jacket to room
+    Psat_r: 10**(8.08097 - 1582.271/(239.726 + T_r - 273.15))      # mmHg, valid below boiling
+    Q_ev: k_ev*(Psat_r - Psat_a)                                   # W, evaporation
+    Q_rxn: Qr_ref*exp(-Ea/R*(1/T_r - 1/T_ref))                     # W, reaction (Arrhenius)
+  derivatives:              # d/dt, in K/s
+    theta_r: (UA_rj*(theta_j - theta_r) + Q_rxn - UA_lid*theta_r - Q_ev)/C_r
+    theta_j: (Q - UA_rj*(theta_j - theta_r) - Q_out)/C_j
+  output: theta_r           # the measured reactor temperature
+  integrator: {method: cvodes, abstol: 1.0e-12, reltol: 1.0e-12}   # or {method: rk, steps: 4}
+identification:
+  orders: [2, 2, 1]         # per partial model, as the paper's
+  nrmse_max: 0.08           # refuse a model whose validation NRMSE is above
+  fit_centers: false        # keep the centers and sigma below
+  validation_fraction: 0.3  # the last 30 % of the record validates
+  max_pole: 0.9995          # every partial model's poles inside |z| <= 0.9995
+  excite:                   # `identify --excite`: 60 h of multi-level steps
+    steps: 1800             # samples (T = 120 s)
+    hold: [30, 120]         # each level is held 1 h to 4 h
+    levels: [0.0, 230.0]    # W: below boiling (see the top)
+    noise_std: 0.05         # K, measurement noise
+    seed: 1
+partial_models:   # identified by output error, orders [2, 2, 1]
+  # partial model 0 (center 40): eigenvalues [0.977983, -0.116393], DC gain 0.234004
+  - A: [[0.861589498085027, 1.0], [0.11383068574464955, 0.0]]
+    B: [[0.03694327491718234], [-0.031191511539030842]]
+    C: [[1.0, 0.0]]
+  # partial model 1 (center 125): eigenvalues [0.973376, -0.478746], DC gain 0.203973
+  - A: [[0.49462992988065113, 1.0], [0.46599958770559646, 0.0]]
+    B: [[0.013991988853714303], [-0.005961456889781992]]
+    C: [[1.0, 0.0]]
+  # partial model 2 (center 210): eigenvalues [0.975913], DC gain 0.20089
+  - A: [[0.9759134408613275]]
+    B: [[0.004838752601986747]]
+    C: [[1.0]]
+activation:
+  variable: u
+  centers: [40.0, 125.0, 210.0]   # W
+  sigma: 60.0                     # W
+fault: {F: 1.0}
+observer: {decay_rate: max}       # the largest certified: it depends on the identified poles
+controller:
+  # LQ weights: K^-2 on the states, (K s)^-2 on the integral state
+  Q: {state: 0.01, integral: 1.0e-6}
+  R: 0.1                    # W^-2
+  u_min: 0.0                # W
+  u_max: 250.0              # W
+  u_initial: 0.0
+supervisor: {zeta: 1.0, beta: 1.0, delta: 0.1}
+scenarios:
+  - name: step_fault
+    description: heating to 35 K, reaction hold, +3 K sensor step at k = 300 (10 h), cooling to 12 K at k = 600
+    steps: 900
+    reference: [[0, 35.0], [600, 12.0]]
+    fault: {shape: step, start: 300, magnitude: 3.0}
+    noise_std: 0.0
+    seed: 0
+  - name: noisy
+    description: as step_fault with 0.05 K measurement noise
+    steps: 900
+    reference: [[0, 35.0], [600, 12.0]]
+    fault: {shape: step, start: 300, magnitude: 3.0}
+    noise_std: 0.05
+    seed: 2
