@@ -37,7 +37,7 @@ C_KEYWORDS = frozenset(
     "volatile while _Bool _Complex _Imaginary main".split()
 )
 FAULT_SHAPES = ("step", "ramp", "sine", "intermittent")
-COMPENSATION_MODES = ("always", "off")
+COMPENSATION_MODES = ("always", "gated", "off")
 
 
 @dataclass(frozen=True)
@@ -80,6 +80,21 @@ class ControllerSpec:
     u_max: float
     u_initial: float
     input_limit: float = 1e9  # |y_meas| or |y_ref| beyond it is an invalid input, like NaN
+
+
+@dataclass(frozen=True)
+class DetectorSpec:
+    """Residual-based fault detector that gates the compensation (``compensation: gated``).
+
+    A two-sided CUSUM on the fault estimate against a slow baseline; its drift and threshold are
+    calibrated at design time from fault-free runs (mmdesign/design/detector.py)."""
+
+    false_alarm_rate: float = 1e-6  # per sample, for the threshold design
+    forgetting: float = 0.02  # lambda of the baseline b(k) = b(k-1) + lambda (r(k) - b(k-1))
+    settle: int = 150  # samples after a reference change (and after k = 0) with detection inhibited
+    rearm: int = 30  # samples back at the baseline that end a detection
+    noise_std: float | None = None  # measurement noise for the calibration (default: the scenarios')
+    seeds: int = 3  # fault-free calibration runs per scenario
 
 
 @dataclass(frozen=True)
@@ -170,6 +185,7 @@ class Spec:
     sha256: str = ""
     plant: NonlinearPlantSpec | None = None  # the optional plant: section (mmdesign.plant)
     identification: IdentificationSpec | None = None  # the optional identification: section
+    detector: DetectorSpec = DetectorSpec()  # used when compensation is 'gated'
 
     @property
     def Nm(self) -> int:
@@ -193,7 +209,9 @@ DOCUMENT = "<document>"  # field path of problems about the whole file (no space
 _SCHEMA: dict[tuple[str, ...], tuple[set[str], set[str]]] = {
     # path pattern (with '*' for list items): (required keys, optional keys)
     (): ({"name", "sampling_time", "partial_models", "activation", "fault", "observer", "controller",
-          "supervisor"}, {"scenarios", "precision", "compensation", "description", "plant", "identification"}),
+          "supervisor"}, {"scenarios", "precision", "compensation", "description", "plant", "identification",
+                       "detector"}),
+    ("detector",): (set(), {"false_alarm_rate", "forgetting", "settle", "rearm", "noise_std", "seeds"}),
     ("partial_models", "*"): ({"A", "B", "C"}, {"name"}),
     ("activation",): ({"variable", "centers", "sigma"}, set()),
     ("fault",): ({"F"}, set()),
@@ -534,13 +552,41 @@ def _read_spec(ck: _Checker, file: str, sha256: str, text: str = "") -> Spec | N
         vals += [hyst, dwell]
         supervisor = SupervisorSpec(*vals) if None not in vals else None  # type: ignore[arg-type]
     scenarios = _read_scenarios(ck, models) if "scenarios" in d else ()
-    parts = (name, T, models, activation, F, observer, controller, supervisor, scenarios, precision, compensation)
+    detector = _read_detector(ck) if "detector" in d else DetectorSpec()
+    parts = (name, T, models, activation, F, observer, controller, supervisor, scenarios, precision, compensation,
+             detector)
     plant, identification, extra_ok = _read_plant_sections(ck, text, activation)
     if any(p is None for p in parts) or not extra_ok:
         return None
     return Spec(name, T, models, activation, F, observer, controller, supervisor, scenarios,  # type: ignore[arg-type]
                 precision=precision, compensation=compensation, source=file, sha256=sha256,  # type: ignore[arg-type]
-                plant=plant, identification=identification)
+                plant=plant, identification=identification, detector=detector)  # type: ignore[arg-type]
+
+
+def _read_detector(ck: _Checker) -> DetectorSpec | None:
+    """The optional detector: section (gated compensation)."""
+    if ck.section(("detector",), ("detector",)) is None:
+        return None
+    sec = ck.get(("detector",))
+    kw: dict[str, Any] = {}
+    p = ("detector",)
+    if "false_alarm_rate" in sec:
+        kw["false_alarm_rate"] = ck.number(p + ("false_alarm_rate",), low=0.0, high=0.1, low_open=True,
+                                           what="a false-alarm rate per sample in (0, 0.1]")
+    if "forgetting" in sec:
+        kw["forgetting"] = ck.number(p + ("forgetting",), low=0.0, high=1.0, low_open=True,
+                                     what="a baseline forgetting factor lambda in (0, 1]")
+    if "settle" in sec:
+        kw["settle"] = ck.integer(p + ("settle",), low=0, high=MAX_STEPS, what="a settling time >= 0 samples")
+    if "rearm" in sec:
+        kw["rearm"] = ck.integer(p + ("rearm",), low=1, high=MAX_STEPS, what="a re-arm time >= 1 sample")
+    if "noise_std" in sec:
+        kw["noise_std"] = ck.number(p + ("noise_std",), low=0.0, what="a noise standard deviation >= 0")
+    if "seeds" in sec:
+        kw["seeds"] = ck.integer(p + ("seeds",), low=1, high=100, what="1 to 100 calibration runs")
+    if any(v is None for v in kw.values()):
+        return None
+    return DetectorSpec(**kw)
 
 
 def _read_plant_sections(ck: _Checker, text: str, activation: Activation | None) -> tuple[Any, Any, bool]:

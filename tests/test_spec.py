@@ -447,7 +447,7 @@ def test_sampling_time_not_positive(value):
 
 
 @pytest.mark.parametrize("key, value, expected", [("precision", "single", "'double' or 'float'"),
-                                                  ("compensation", "on", "'always' or 'off'")])
+                                                  ("compensation", "on", "'always' or 'gated' or 'off'")])
 def test_choices(key, value, expected):
     expect(mutate("name: demo", f"name: demo\n{key}: {value}"), key, 2, expected, col=len(key) + 3)
 
