@@ -474,13 +474,24 @@ class FittedModel:
     C: np.ndarray
 
     @property
+    def finite(self) -> bool:
+        return bool(np.all(np.isfinite(self.A)) and np.all(np.isfinite(self.B)))
+
+    @property
     def eigenvalues(self) -> np.ndarray:
+        if not self.finite:
+            return np.full(len(self.A), np.nan)
         ev = np.linalg.eigvals(self.A)
         return ev[np.argsort(-np.abs(ev), kind="stable")]
 
     @property
     def dc_gain(self) -> float:
-        return float(self.C @ np.linalg.solve(np.eye(len(self.A)) - self.A, self.B))
+        if not self.finite:
+            return math.nan
+        try:
+            return float(self.C @ np.linalg.solve(np.eye(len(self.A)) - self.A, self.B))
+        except np.linalg.LinAlgError:
+            return math.inf
 
 
 @dataclass
@@ -719,7 +730,7 @@ def check_identified(ident: Identified, nrmse_max: float, unit_u: str = "", unit
     if not f["nrmse_validation"] <= nrmse_max:
         reasons.insert(0, f"validation NRMSE {f['nrmse_validation']:.4f} is above identification.nrmse_max = "
                           f"{nrmse_max:g}")
-    if not all(np.all(np.isfinite(m.A)) and np.all(np.isfinite(m.B)) for m in ident.models):
+    if not all(m.finite for m in ident.models):
         reasons.insert(0, "the solver returned non-finite parameters")
     if reasons:
         raise ModelRefused("identified model refused: " + "; ".join(reasons) + "\n" + report(ident, unit_u, unit_y))

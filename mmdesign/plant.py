@@ -37,8 +37,8 @@ MAX_PLANT_STATES = 32
 MAX_PLANT_NAMES = 500
 
 _NAME = re.compile(r"[A-Za-z][A-Za-z0-9_]*")
-_PLANT_KEYS = ({"parameters", "input", "states", "derivatives", "output"},
-               {"definitions", "integrator", "description"})
+_PLANT_KEYS = ({"input", "states", "derivatives", "output"},
+               {"parameters", "definitions", "integrator", "description"})
 _REQUIRED_WHAT = {
     "parameters": "a mapping name: value (a number or an expression of earlier parameters)",
     "input": "the name of the input u (a name)",
@@ -291,6 +291,9 @@ def _read(r: _Reader, base: tuple[str, ...]) -> NonlinearPlantSpec | None:
 
             r.fail(base + ("input",), f"is {_kind(uv)}", _REQUIRED_WHAT["input"])
 
+    if sd is None or u_name is None:  # the expressions below use them: reported once, above
+        _read_integrator(r, base + ("integrator",))
+        return None
     # definitions, in order
     definitions: list[tuple[str, str]] = []
     dd = r.mapping(base + ("definitions",), "a mapping name: expression, evaluated in order", empty_ok=True)

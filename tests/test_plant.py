@@ -142,6 +142,14 @@ def test_problem_column_points_at_the_bad_name():
     assert p.format("p.yaml").startswith(f"p.yaml:{p.line}:{p.col}: plant.derivatives.x2: unknown name 'tua'")
 
 
+def test_a_missing_section_is_one_problem_not_one_per_use():
+    text = SMALL.replace("  states:\n    x1: 0.0\n    x2: 0.0\n", "")
+    (p,) = _problems(text)
+    assert p.message == "missing key 'states' in plant"
+    no_params = SMALL.replace("  parameters:\n    tau: 100.0\n    k: 2.0\n", "").replace("/tau", "/100.0")
+    assert parse_plant(no_params.replace("k*u", "2*u")).parameters == ()  # parameters are optional
+
+
 def test_definitions_are_evaluated_in_order():
     text = SMALL.replace("    d: x1 - x2\n", "    d: x1 - e\n    e: x2\n")
     (p,) = _problems(text)
