@@ -38,6 +38,7 @@ size_t mmd_abi(int what)
     case 6: return offsetof({name}_out_t, xhat);
     case 7: return offsetof({name}_out_t, u_i);
     case 8: return offsetof({name}_out_t, J);
+    case 9: return offsetof({name}_out_t, detected);
     default: return 0u;
     }}
 }}
@@ -72,12 +73,12 @@ class _Lib:
 
         class Out(ctypes.Structure):
             _fields_ = [("u", real), ("f_hat", real), ("active", ctypes.c_int), ("status", ctypes.c_uint),
-                        ("xhat", real * nx), ("u_i", real * nm), ("J", real * nm)]
+                        ("xhat", real * nx), ("u_i", real * nm), ("J", real * nm), ("detected", ctypes.c_int)]
 
         self.Out = Out
         expected = [ctypes.sizeof(Out)] + [getattr(Out, f).offset for f in
-                                           ("u", "f_hat", "active", "status", "xhat", "u_i", "J")]
-        got = [abi(1)] + [abi(i) for i in range(2, 9)]
+                                           ("u", "f_hat", "active", "status", "xhat", "u_i", "J", "detected")]
+        got = [abi(1)] + [abi(i) for i in range(2, 10)]
         if expected != got:
             raise BuildError(f"ABI mismatch of {name}_out_t: ctypes {expected}, C {got}")
         self.state = ctypes.create_string_buffer(abi(0))
@@ -98,16 +99,18 @@ class CompiledController:
     lib: _Lib
     folder: Path
 
-    def reset(self, ftc: bool = True) -> None:
+    def reset(self, ftc: bool | str = True) -> None:
+        from .reference import mode_code
+
         self.lib.init(self.lib.state)
-        self.lib.set_comp(self.lib.state, 1 if ftc else 0)
+        self.lib.set_comp(self.lib.state, mode_code(ftc))
 
     def step(self, y_meas: float, y_ref: float):
         L = self.lib
         L.step_fn(L.state, y_meas, y_ref, ctypes.byref(L.out))
         o = L.out
         return (float(o.u), float(o.f_hat), int(o.active), int(o.status), np.array(o.xhat[:], dtype=float),
-                np.array(o.u_i[:], dtype=float), np.array(o.J[:], dtype=float))
+                np.array(o.u_i[:], dtype=float), np.array(o.J[:], dtype=float), int(o.detected))
 
 
 def build_library(sources: dict[str, str], d: Design, precision: str | None = None,

@@ -84,7 +84,11 @@ def context(d: Design, precision: str | None = None) -> dict:
         "u_min": ctrl.u_min, "u_max": ctrl.u_max, "u_initial": ctrl.u_initial,
         "decay": float(np.exp(-sup.delta)), "zeta": sup.zeta, "beta": sup.beta,
         "keep": 1.0 - sup.hysteresis, "dwell": int(sup.dwell),
-        "compensation": spec.compensation != "off",
+        "compensation": {"off": 0, "always": 1, "gated": 2}[spec.compensation],
+        "compensation_mode": spec.compensation,
+        "detector": None if d.detector is None else {
+            "lam": d.detector.forgetting, "nu": d.detector.nu, "h": d.detector.h,
+            "settle": int(d.detector.settle), "rearm": int(d.detector.rearm)},
         "T_text": f"{mm.T:g}", "alpha_text": f"{g.alpha:.6g}", "u_initial_text": f"{ctrl.u_initial:g}",
         "ops": operation_count(d), "certificate": d.certificate.as_dict(),
         "bank": [{"K": b.K.tolist(), "rho": b.spectral_radius} for b in d.bank],

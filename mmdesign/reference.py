@@ -32,6 +32,22 @@ from .design import Design
 from .model import activations, plant_functions
 from .spec import Scenario
 
+MODES = {"off": 0, "always": 1, "gated": 2}  # compensation modes; the C uses the same codes
+
+
+def mode_code(mode: bool | str) -> int:
+    """Compensation mode as the code of the step's ``ftc`` input: True/'always' 1, False/'off' 0,
+    'gated' 2."""
+    if isinstance(mode, str):
+        return MODES[mode]
+    return 1 if mode else 0
+
+
+def modes(d: Design) -> tuple[str, ...]:
+    """The compensation modes a design supports: gated only with a calibrated detector."""
+    return ("always", "off", "gated") if d.detector is not None else ("always", "off")
+
+
 STATUS_INPUT_INVALID = 1  # y_meas or y_ref NaN or beyond input_limit: u held, observer not updated
 STATUS_SATURATED = 2  # the selected law was clipped to [u_min, u_max]
 STATUS_INTEGRATOR_HELD = 4  # anti-windup held the integrator this sample
@@ -77,8 +93,14 @@ class StateLayout:
         return slice(self.n + 6 + self.Nm, self.n + 6 + 2 * self.Nm)
 
     @property
-    def size(self) -> int:
+    def det(self) -> int:
+        """Detector: b, b_s, b_frozen, g+, g-, engaged, re-arm count, samples since a reference
+        change, previous reference (9 entries from here)."""
         return self.n + 6 + 2 * self.Nm
+
+    @property
+    def size(self) -> int:
+        return self.n + 15 + 2 * self.Nm
 
 
 def initial_state(d: Design) -> np.ndarray:
@@ -94,8 +116,9 @@ def initial_state(d: Design) -> np.ndarray:
 def controller_step(d: Design) -> ca.Function:
     """The controller of one sample k as a CasADi SX function (see the module docstring).
 
-    ``step(s, y_meas, y_ref, ftc) -> (s_next, u, f_hat, active, status, xhat, u_i, J)``;
-    ``ftc`` is 1 for the fault-compensating laws, 0 for the nominal bank (--no-ftc).
+    ``step(s, y_meas, y_ref, ftc) -> (s_next, u, f_hat, active, status, xhat, u_i, J, detected)``;
+    ``ftc`` is the compensation mode code (:data:`MODES`): 1 the paper's always-on compensation,
+    0 the nominal bank (--no-ftc), 2 compensation gated by the fault detector.
     """
     mm, ctrl, sup = d.mm, d.spec.controller, d.spec.supervisor
     n, Nm, T, F = mm.n, mm.Nm, mm.T, mm.F
@@ -109,7 +132,10 @@ def controller_step(d: Design) -> ca.Function:
 
     xhat = z - E * y  # eq. (14)
     f_hat = xhat[n]
-    y_tilde = y - ftc * F * f_hat  # fault-corrected output, eqs. (47)-(49)
+    det_next, detected, comp = _detector(d, s[lay.det:lay.det + 9], f_hat, yc)
+    # fault-corrected output, eqs. (47)-(49): ftc = 1 always, 0 off, 2 gated by the detector
+    correction = ca.if_else(ftc == 2, comp, ca.if_else(ftc == 1, f_hat, 0.0))
+    y_tilde = y - F * correction
     delta_e = T * (yc - y_tilde)
     e_new = e_prev + delta_e  # eqs. (4), (48)
     u_i = [-ca.dot(ca.DM(g.k_x), xhat[blk]) - g.k_e * e_new for g, blk in zip(d.bank, mm.blocks)]  # (46)
@@ -160,17 +186,53 @@ def controller_step(d: Design) -> ca.Function:
     L = Kbar - ca.mtimes(N, E)
     z_next = ca.mtimes(N, z) + G * u + L * y  # eq. (14)
 
-    s_next = ca.vertcat(z_next, e, u, f_hat, idx, since_next, S_new, J_new)
+    s_next = ca.vertcat(z_next, e, u, f_hat, idx, since_next, S_new, J_new, det_next)
     status = saturated * STATUS_SATURATED + windup * STATUS_INTEGRATOR_HELD
 
     valid = ca.logic_and(ca.fabs(y) <= ctrl.input_limit, ca.fabs(yc) <= ctrl.input_limit)  # false for NaN
     held = lambda a, b: ca.if_else(valid, a, b)  # noqa: E731
     outs = [held(s_next, s), held(u, u_prev), held(f_hat, s[lay.f_hat]), held(idx, s[lay.active]),
             held(status, STATUS_INPUT_INVALID), held(xhat, z), held(ca.vertcat(*u_law), ca.SX.zeros(Nm)),
-            held(J_new, J_prev)]
+            held(J_new, J_prev), held(detected, s[lay.det + 5])]
     return ca.Function("controller_step", [s, y, yc, ftc], outs,
                        ["s", "y_meas", "y_ref", "ftc"], ["s_next", "u", "f_hat", "active", "status", "xhat",
-                                                         "u_i", "J"])
+                                                         "u_i", "J", "detected"])
+
+
+def _detector(d: Design, q: ca.SX, r: ca.SX, yc: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:
+    """One sample of the fault detector (mmdesign/design/detector.py has the method and a numpy
+    replica): returns (next detector state, detected, r - b_s or 0). Without a calibrated
+    detector the state is carried unchanged and nothing is ever detected."""
+    det = d.detector
+    if det is None:
+        return q, ca.SX(0), ca.SX(0)
+    b, bs, bf, gp, gm, eng, cnt, since, y_prev = (q[i] for i in range(9))
+    since_n = ca.if_else(yc != y_prev, 0.0, ca.fmin(since + 1.0, float(det.settle)))
+    armed = since_n >= det.settle
+    dk = r - b
+    gp_n = ca.if_else(armed, ca.fmax(0.0, gp + dk - det.nu), 0.0)
+    gm_n = ca.if_else(armed, ca.fmax(0.0, gm - dk - det.nu), 0.0)
+    alarm = ca.logic_or(gp_n > det.h, gm_n > det.h)
+    rest = ca.logic_and(gp_n == 0.0, gm_n == 0.0)
+    b_rest = b + det.forgetting * (r - b)
+    # not engaged: detect, or adapt the baseline while at rest
+    b_idle = ca.if_else(ca.logic_and(ca.logic_not(alarm), rest), b_rest, b)
+    bs_idle = ca.if_else(ca.logic_and(ca.logic_not(alarm), rest), b_rest, bs)
+    bf_idle = ca.if_else(alarm, bs, bf)
+    g_keep = ca.logic_not(alarm)
+    # engaged: count samples back at the frozen baseline; end the detection after `rearm`
+    cnt_eng = ca.if_else(ca.fabs(r - bf) < det.nu, cnt + 1.0, 0.0)
+    over = cnt_eng >= det.rearm
+    engaged = eng > 0.5
+    b_n = ca.if_else(engaged, ca.if_else(over, bf, b), b_idle)
+    bs_n = ca.if_else(engaged, ca.if_else(over, bf, bs), bs_idle)
+    bf_n = ca.if_else(engaged, bf, bf_idle)
+    gp_out = ca.if_else(engaged, 0.0, ca.if_else(g_keep, gp_n, 0.0))
+    gm_out = ca.if_else(engaged, 0.0, ca.if_else(g_keep, gm_n, 0.0))
+    eng_n = ca.if_else(engaged, ca.if_else(over, 0.0, 1.0), ca.if_else(alarm, 1.0, 0.0))
+    cnt_n = ca.if_else(engaged, ca.if_else(over, 0.0, cnt_eng), 0.0)
+    comp = ca.if_else(eng_n > 0.5, r - bf_n, 0.0)
+    return ca.vertcat(b_n, bs_n, bf_n, gp_out, gm_out, eng_n, cnt_n, since_n, yc), eng_n, comp
 
 
 class Plant(Protocol):
@@ -222,6 +284,7 @@ class Trajectory:
     J: np.ndarray  # (steps, Nm)
     u_i: np.ndarray  # (steps, Nm)
     meta: dict = field(default_factory=dict)
+    detected: np.ndarray | None = None  # 1 where the fault detector reports a fault
 
     @property
     def steps(self) -> int:
@@ -230,6 +293,8 @@ class Trajectory:
     def columns(self) -> dict[str, np.ndarray]:
         cols = {"k": np.arange(self.steps), "y_ref": self.y_ref, "y_meas": self.y_meas, "y_true": self.y_true,
                 "u": self.u, "f": self.f, "f_hat": self.f_hat, "active": self.active, "status": self.status}
+        if self.detected is not None:
+            cols["detected"] = self.detected
         cols.update({f"xhat_{j}": self.xhat[:, j] for j in range(self.xhat.shape[1])})
         cols.update({f"x_{j}": self.x[:, j] for j in range(self.x.shape[1])})
         cols.update({f"J_{i}": self.J[:, i] for i in range(self.J.shape[1])})
@@ -238,7 +303,7 @@ class Trajectory:
 
     def write_csv(self, path: Path) -> None:
         cols = self.columns()
-        ints = {"k", "active", "status"}
+        ints = {"k", "active", "status", "detected"}
         with open(path, "w", newline="") as fh:
             w = csv.writer(fh)
             w.writerow(cols)
@@ -263,22 +328,22 @@ def closed_loop_step(d: Design, plant: Plant) -> ca.Function:
     x, u_prev, s = w[:nx], w[nx], w[nx + 1:]
     y_true = plant.output()(x, u_prev)
     y_meas = y_true + d.mm.F * f + noise  # eq. (7): additive sensor fault
-    s_next, u, f_hat, active, status, xhat, u_i, J = ctrl(s, y_meas, y_ref, ftc)
+    s_next, u, f_hat, active, status, xhat, u_i, J, detected = ctrl(s, y_meas, y_ref, ftc)
     x_next = plant.update()(x, u)
-    row = ca.vertcat(y_ref, y_meas, y_true, u, f, f_hat, active, status, xhat, x, J, u_i)
+    row = ca.vertcat(y_ref, y_meas, y_true, u, f, f_hat, active, status, detected, xhat, x, J, u_i)
     return ca.Function("closed_loop_step", [w, y_ref, f, noise, ftc], [ca.vertcat(x_next, u, s_next), row])
 
 
 def _trajectory(rows: np.ndarray, n1: int, nx: int, Nm: int, meta: dict) -> Trajectory:
     c = iter(range(rows.shape[0]))
     take = lambda k: rows[[next(c) for _ in range(k)], :].T  # noqa: E731
-    y_ref, y_meas, y_true, u, f, f_hat, active, status = (take(1)[:, 0] for _ in range(8))
+    y_ref, y_meas, y_true, u, f, f_hat, active, status, detected = (take(1)[:, 0] for _ in range(9))
     xhat, x, J, u_i = take(n1), take(nx), take(Nm), take(Nm)
     return Trajectory(y_ref, y_meas, y_true, u, f, f_hat, active.astype(int), status.astype(int),
-                      xhat, x, J, u_i, meta)
+                      xhat, x, J, u_i, meta, detected=detected.astype(int))
 
 
-def simulate(d: Design, scenario: Scenario, ftc: bool = True, plant: Plant | None = None) -> Trajectory:
+def simulate(d: Design, scenario: Scenario, ftc: bool | str = True, plant: Plant | None = None) -> Trajectory:
     """Python reference run of a scenario: the closed-loop step mapped over all samples (mapaccum).
 
     The samples are run in chunks of at most 2048 by one mapaccum Function (and one more for the
@@ -291,7 +356,7 @@ def simulate(d: Design, scenario: Scenario, ftc: bool = True, plant: Plant | Non
     y_ref, f, noise = scenario_signals(scenario)
     step = closed_loop_step(d, plant)
     w = np.concatenate([plant.initial_state(scenario), [d.spec.controller.u_initial], initial_state(d)])
-    ftc_value = 1.0 if ftc else 0.0
+    ftc_value = float(mode_code(ftc))
     sims: dict[int, ca.Function] = {}
     parts = []
     for k0 in range(0, scenario.steps, chunk):
@@ -308,11 +373,12 @@ def simulate(d: Design, scenario: Scenario, ftc: bool = True, plant: Plant | Non
 class StepController(Protocol):
     """A controller driven one sample at a time (the C library through ctypes)."""
 
-    def reset(self, ftc: bool) -> None: ...
-    def step(self, y_meas: float, y_ref: float) -> tuple[float, float, int, int, np.ndarray, np.ndarray, np.ndarray]: ...
+    def reset(self, ftc: bool | str) -> None: ...
+    def step(self, y_meas: float, y_ref: float) -> tuple[float, float, int, int, np.ndarray, np.ndarray, np.ndarray,
+                                                         int]: ...
 
 
-def simulate_with(controller: StepController, d: Design, scenario: Scenario, ftc: bool = True,
+def simulate_with(controller: StepController, d: Design, scenario: Scenario, ftc: bool | str = True,
                   plant: Plant | None = None, backend: str = "c") -> Trajectory:
     """Closed loop with an external controller against the same plant and signals as :func:`simulate`."""
     plant = plant or MultimodelPlant(d)
@@ -325,8 +391,9 @@ def simulate_with(controller: StepController, d: Design, scenario: Scenario, ftc
     for k in range(scenario.steps):
         y_true = float(out_f(x, u_prev))
         y_meas = y_true + d.mm.F * f[k] + noise[k]
-        u, f_hat, active, status, xhat, u_i, J = controller.step(y_meas, y_ref[k])
-        rows.append(np.concatenate([[y_ref[k], y_meas, y_true, u, f[k], f_hat, active, status], xhat, x, J, u_i]))
+        u, f_hat, active, status, xhat, u_i, J, detected = controller.step(y_meas, y_ref[k])
+        rows.append(np.concatenate([[y_ref[k], y_meas, y_true, u, f[k], f_hat, active, status, detected], xhat, x,
+                                    J, u_i]))
         x = np.array(upd_f(x, u)).ravel()
         u_prev = u
     return _trajectory(np.array(rows).T, d.mm.n + 1, plant.n_states, d.mm.Nm,

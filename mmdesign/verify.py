@@ -23,7 +23,7 @@ import numpy as np
 
 from .build import CompiledController, compiled_controller
 from .design import Design
-from .reference import Plant, Trajectory, simulate, simulate_with
+from .reference import Plant, Trajectory, modes, simulate, simulate_with
 
 TOLERANCE = 1e-9
 
@@ -74,7 +74,7 @@ class SignalCheck:
 @dataclass
 class RunCheck:
     scenario: str
-    ftc: bool
+    ftc: bool | str  # the compensation mode: True (always), False (off) or 'gated'
     signals: list[SignalCheck]
     active_mismatches: int
     tolerance: float
@@ -112,7 +112,8 @@ class VerifyReport:
             lines[0] += f" (float build; active may differ only at ties of J within {self.runs[0].tie_margin:g})"
         for r in self.runs:
             worst = max(r.signals, key=lambda s: s.relative)
-            lines.append(f"  {'PASS' if r.ok else 'FAIL'} {r.scenario} ({'ftc' if r.ftc else 'no ftc'}): "
+            label = r.ftc if isinstance(r.ftc, str) else ("ftc" if r.ftc else "no ftc")
+            lines.append(f"  {'PASS' if r.ok else 'FAIL'} {r.scenario} ({label}): "
                          + ", ".join(f"{s.signal} {s.max_abs:.3g}" for s in r.signals if not s.signal.startswith("xhat"))
                          + f", xhat max {max(s.max_abs for s in r.signals if s.signal.startswith('xhat')):.3g}"
                          + f"; worst relative {worst.relative:.3g} ({worst.signal}); active mismatches "
@@ -180,11 +181,11 @@ def compare(py: Trajectory, c: Trajectory, d: Design, tolerance: float = TOLERAN
         max_abs = float(np.max(diff)) if np.all(np.isfinite(diff)) else float("inf")
         checks.append(SignalCheck(name, max_abs, scale))
     if len(py.active) != len(c.active):
-        return RunCheck(py.meta.get("scenario", ""), bool(py.meta.get("ftc")), checks, len(py.active),
+        return RunCheck(py.meta.get("scenario", ""), _mode(py.meta.get("ftc")), checks, len(py.active),
                         tolerance, tie_margin)
     differs = py.active != c.active
     excused = differs & tie_samples(py, tie_margin, d.spec.supervisor.hysteresis)
-    return RunCheck(py.meta.get("scenario", ""), bool(py.meta.get("ftc")), checks,
+    return RunCheck(py.meta.get("scenario", ""), _mode(py.meta.get("ftc")), checks,
                     int(np.sum(differs & ~excused)), tolerance, tie_margin, int(np.sum(excused)))
 
 
@@ -195,6 +196,13 @@ def build_precision(controller: CompiledController | None, d: Design, precision:
     if controller is not None:
         return "float" if controller.lib.real is ctypes.c_float else "double"
     return d.spec.precision
+
+
+def _mode(ftc) -> bool | str:
+    """The mode as recorded in a run: True/False for always/off, 'gated' as is."""
+    if isinstance(ftc, str):
+        return {"always": True, "off": False}.get(ftc, ftc)
+    return bool(ftc)
 
 
 def verify_design(d: Design, controller: CompiledController | None = None, plant: Plant | None = None,
@@ -212,9 +220,9 @@ def verify_design(d: Design, controller: CompiledController | None = None, plant
     tie_margin = default_tie if tie_margin is None else tie_margin
     report = VerifyReport(d.spec.name)
     for sc in d.spec.scenarios:
-        for ftc in (True, False):
-            py = simulate(d, sc, ftc=ftc, plant=plant)
-            c = simulate_with(controller, d, sc, ftc=ftc, plant=plant)
+        for mode in modes(d):  # always, off, and gated when the design has a detector
+            py = simulate(d, sc, ftc=mode, plant=plant)
+            c = simulate_with(controller, d, sc, ftc=mode, plant=plant)
             report.runs.append(compare(py, c, d, tolerance, tie_margin))
     return report
 

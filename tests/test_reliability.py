@@ -133,7 +133,7 @@ def test_c_holds_u_and_flags_non_finite_measurements(designs, libs, name):
     u_prev = None
     for k in range(60):
         y = [np.nan, np.inf, -np.inf, 1e300][k % 4] if k % 7 == 3 else 0.5 * ref[k]
-        u, f_hat, active, status, xhat, u_i, J = lib.step(y, ref[k])
+        u, f_hat, active, status, xhat, u_i, J, _ = lib.step(y, ref[k])
         assert all(np.all(np.isfinite(v)) for v in (u, f_hat, xhat, u_i, J))
         if k % 7 == 3:
             assert status == STATUS_INPUT_INVALID and u == u_prev

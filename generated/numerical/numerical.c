@@ -132,12 +132,25 @@ void numerical_init(numerical_state_t *s)
     s->active_prev = 0;
     s->since_switch = NUMERICAL_DWELL;
     s->compensation = 1;
+    s->det_b = NUMERICAL_ZERO;
+    s->det_bs = NUMERICAL_ZERO;
+    s->det_bf = NUMERICAL_ZERO;
+    s->det_gp = NUMERICAL_ZERO;
+    s->det_gm = NUMERICAL_ZERO;
+    s->det_y_ref = NUMERICAL_ZERO;
+    s->det_since = 0u;
+    s->det_count = 0u;
+    s->detected = 0;
 }
 
-/* Compensation of eqs. (46)-(49) on or off from the next sample on (see numerical.h). */
-void numerical_set_compensation(numerical_state_t *s, int on)
+/* Compensation mode from the next sample on (see numerical.h). */
+void numerical_set_compensation(numerical_state_t *s, int mode)
 {
-    s->compensation = (on != 0) ? 1 : 0;
+    if (mode == NUMERICAL_COMPENSATION_GATED) {
+        s->compensation = NUMERICAL_COMPENSATION_GATED;
+    } else {
+        s->compensation = (mode != 0) ? NUMERICAL_COMPENSATION_ALWAYS : NUMERICAL_COMPENSATION_OFF;
+    }
 }
 
 /* One sample k: y_meas = y(k), y_ref = y_c(k) in output units; writes u(k) and the estimates of
@@ -151,6 +164,7 @@ void numerical_step(numerical_state_t *s, numerical_real_t y_meas, numerical_rea
     numerical_real_t mu_prev[2];
     numerical_real_t mu_now[2];
     numerical_real_t y_tilde;
+    numerical_real_t correction;
     numerical_real_t delta_e;
     numerical_real_t e_new;
     numerical_real_t u_sel;
@@ -173,6 +187,7 @@ void numerical_step(numerical_state_t *s, numerical_real_t y_meas, numerical_rea
         out->f_hat = s->f_hat_prev;
         out->active = s->active_prev;
         out->status = NUMERICAL_STATUS_INPUT_INVALID;
+        out->detected = s->detected;
         for (i = 0u; i < NUMERICAL_NX; ++i) {
             out->xhat[i] = s->z[i];
         }
@@ -189,8 +204,16 @@ void numerical_step(numerical_state_t *s, numerical_real_t y_meas, numerical_rea
     }
     xhat[5] = s->z[5] - (NUMERICAL_E_F * y_meas);
 
-    /* 2. The regulated output: y(k) - F f-hat(k) with compensation, eqs. (47)-(49). */
-    y_tilde = (s->compensation != 0) ? (y_meas - (NUMERICAL_F * xhat[5])) : y_meas;
+    /* 2. The regulated output, eqs. (47)-(49): y(k) - F f-hat(k) with compensation, y(k) without,
+     * y(k) - F (f-hat(k) - b_s) while the detector reports a fault in gated mode. */
+    correction = NUMERICAL_ZERO;
+    if (s->compensation == NUMERICAL_COMPENSATION_GATED) {
+        y_tilde = y_meas - (NUMERICAL_F * correction);
+    } else if (s->compensation != NUMERICAL_COMPENSATION_OFF) {
+        y_tilde = y_meas - (NUMERICAL_F * xhat[5]);
+    } else {
+        y_tilde = y_meas;
+    }
 
     /* 3. Integral error e(k) = e(k-1) + T (y_c(k) - y~(k)), eqs. (4), (48). */
     delta_e = NUMERICAL_T * (y_ref - y_tilde);
@@ -275,4 +298,5 @@ void numerical_step(numerical_state_t *s, numerical_real_t y_meas, numerical_rea
     for (i = 0u; i < NUMERICAL_NX; ++i) {
         out->xhat[i] = xhat[i];
     }
+    out->detected = s->detected;
 }

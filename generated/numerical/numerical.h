@@ -23,6 +23,11 @@ extern "C" {
 #define NUMERICAL_N 5u    /* states of the compact multimodel, sum of n_i */
 #define NUMERICAL_NX 6u   /* augmented states: n + the sensor fault, eq. (13) */
 
+/* Compensation modes of numerical_set_compensation() */
+#define NUMERICAL_COMPENSATION_OFF 0     /* nominal bank (4)-(6): integrators integrate y_c - y_meas */
+#define NUMERICAL_COMPENSATION_ALWAYS 1  /* the paper's laws (46)-(49): integrate y_c - (y_meas - F f-hat) */
+#define NUMERICAL_COMPENSATION_GATED 2   /* compensate only while the fault detector reports a fault (this design has no calibrated detector: acts as OFF) */
+
 /* Bits of numerical_out_t.status */
 #define NUMERICAL_STATUS_INPUT_INVALID 1u  /* y_meas or y_ref NaN or beyond +-1e+09: u(k) = u(k-1), state held */
 #define NUMERICAL_STATUS_SATURATED 2u      /* the active law was clipped to [u_min, u_max] */
@@ -40,7 +45,16 @@ typedef struct {
     numerical_real_t J[NUMERICAL_NM];   /* criteria J_i(k-1), eq. (50) */
     int active_prev;                       /* controller applied at k-1 */
     unsigned int since_switch;             /* samples it has been applied, saturated at the dwell time */
-    int compensation;                      /* 1: fault-compensating laws (46)-(49); 0: nominal bank */
+    int compensation;                      /* NUMERICAL_COMPENSATION_OFF, _ALWAYS or _GATED */
+    numerical_real_t det_b;              /* detector baseline b(k-1) of the fault estimate */
+    numerical_real_t det_bs;             /* baseline at the last sample the CUSUM was at rest */
+    numerical_real_t det_bf;             /* baseline frozen at the detection */
+    numerical_real_t det_gp;             /* CUSUM g+(k-1) */
+    numerical_real_t det_gm;             /* CUSUM g-(k-1) */
+    numerical_real_t det_y_ref;          /* y_c(k-1), to see reference changes */
+    unsigned int det_since;                /* samples since a reference change, saturated at the settling time */
+    unsigned int det_count;                /* samples back at the baseline while detected */
+    int detected;                          /* 1 while a fault is detected */
 } numerical_state_t;
 
 /* Outputs of sample k. */
@@ -52,15 +66,18 @@ typedef struct {
     numerical_real_t xhat[NUMERICAL_NX];  /* estimated augmented state x-hat(k) = [x-hat_cf; f-hat] */
     numerical_real_t u_i[NUMERICAL_NM];   /* local laws u_i(k), eq. (46), before saturation */
     numerical_real_t J[NUMERICAL_NM];     /* criteria J_i(k), eq. (50) */
+    int detected;              /* 1 while the fault detector reports a sensor fault at sample k */
 } numerical_out_t;
 
 /* Set the state for k = 0: z(0) = 0, e(-1) = 0, u(-1) = u_initial = 0, J(-1) = 0,
- * compensation on. Call once before the first numerical_step(). */
+ * compensation always, no fault detected. Call once before the first numerical_step(). */
 void numerical_init(numerical_state_t *s);
 
-/* Switch the fault compensation of eqs. (46)-(49) on (on != 0) or off (the nominal bank of
- * eqs. (4)-(6), whose integrators integrate y_c - y_meas). Takes effect at the next sample. */
-void numerical_set_compensation(numerical_state_t *s, int on);
+/* Select the fault compensation: NUMERICAL_COMPENSATION_OFF (0, the nominal bank of eqs. (4)-(6),
+ * whose integrators integrate y_c - y_meas), _ALWAYS (1, eqs. (46)-(49); any other nonzero value
+ * but 2 means this too) or _GATED (2, only while a fault is detected). Takes effect at the next
+ * sample. */
+void numerical_set_compensation(numerical_state_t *s, int mode);
 
 /* One sample k. Inputs: y_meas = y(k), the measured output; y_ref = y_c(k), the reference
  * (output units). Writes u(k) and the estimates of sample k to *out and advances *s to k+1.

@@ -143,12 +143,25 @@ void reactor_identified_init(reactor_identified_state_t *s)
     s->active_prev = 0;
     s->since_switch = REACTOR_IDENTIFIED_DWELL;
     s->compensation = 1;
+    s->det_b = REACTOR_IDENTIFIED_ZERO;
+    s->det_bs = REACTOR_IDENTIFIED_ZERO;
+    s->det_bf = REACTOR_IDENTIFIED_ZERO;
+    s->det_gp = REACTOR_IDENTIFIED_ZERO;
+    s->det_gm = REACTOR_IDENTIFIED_ZERO;
+    s->det_y_ref = REACTOR_IDENTIFIED_ZERO;
+    s->det_since = 0u;
+    s->det_count = 0u;
+    s->detected = 0;
 }
 
-/* Compensation of eqs. (46)-(49) on or off from the next sample on (see reactor_identified.h). */
-void reactor_identified_set_compensation(reactor_identified_state_t *s, int on)
+/* Compensation mode from the next sample on (see reactor_identified.h). */
+void reactor_identified_set_compensation(reactor_identified_state_t *s, int mode)
 {
-    s->compensation = (on != 0) ? 1 : 0;
+    if (mode == REACTOR_IDENTIFIED_COMPENSATION_GATED) {
+        s->compensation = REACTOR_IDENTIFIED_COMPENSATION_GATED;
+    } else {
+        s->compensation = (mode != 0) ? REACTOR_IDENTIFIED_COMPENSATION_ALWAYS : REACTOR_IDENTIFIED_COMPENSATION_OFF;
+    }
 }
 
 /* One sample k: y_meas = y(k), y_ref = y_c(k) in output units; writes u(k) and the estimates of
@@ -162,6 +175,7 @@ void reactor_identified_step(reactor_identified_state_t *s, reactor_identified_r
     reactor_identified_real_t mu_prev[3];
     reactor_identified_real_t mu_now[3];
     reactor_identified_real_t y_tilde;
+    reactor_identified_real_t correction;
     reactor_identified_real_t delta_e;
     reactor_identified_real_t e_new;
     reactor_identified_real_t u_sel;
@@ -184,6 +198,7 @@ void reactor_identified_step(reactor_identified_state_t *s, reactor_identified_r
         out->f_hat = s->f_hat_prev;
         out->active = s->active_prev;
         out->status = REACTOR_IDENTIFIED_STATUS_INPUT_INVALID;
+        out->detected = s->detected;
         for (i = 0u; i < REACTOR_IDENTIFIED_NX; ++i) {
             out->xhat[i] = s->z[i];
         }
@@ -200,8 +215,16 @@ void reactor_identified_step(reactor_identified_state_t *s, reactor_identified_r
     }
     xhat[5] = s->z[5] - (REACTOR_IDENTIFIED_E_F * y_meas);
 
-    /* 2. The regulated output: y(k) - F f-hat(k) with compensation, eqs. (47)-(49). */
-    y_tilde = (s->compensation != 0) ? (y_meas - (REACTOR_IDENTIFIED_F * xhat[5])) : y_meas;
+    /* 2. The regulated output, eqs. (47)-(49): y(k) - F f-hat(k) with compensation, y(k) without,
+     * y(k) - F (f-hat(k) - b_s) while the detector reports a fault in gated mode. */
+    correction = REACTOR_IDENTIFIED_ZERO;
+    if (s->compensation == REACTOR_IDENTIFIED_COMPENSATION_GATED) {
+        y_tilde = y_meas - (REACTOR_IDENTIFIED_F * correction);
+    } else if (s->compensation != REACTOR_IDENTIFIED_COMPENSATION_OFF) {
+        y_tilde = y_meas - (REACTOR_IDENTIFIED_F * xhat[5]);
+    } else {
+        y_tilde = y_meas;
+    }
 
     /* 3. Integral error e(k) = e(k-1) + T (y_c(k) - y~(k)), eqs. (4), (48). */
     delta_e = REACTOR_IDENTIFIED_T * (y_ref - y_tilde);
@@ -286,4 +309,5 @@ void reactor_identified_step(reactor_identified_state_t *s, reactor_identified_r
     for (i = 0u; i < REACTOR_IDENTIFIED_NX; ++i) {
         out->xhat[i] = xhat[i];
     }
+    out->detected = s->detected;
 }

@@ -4,12 +4,14 @@
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 from ..errors import DesignError
 from ..model import Multimodel, build_multimodel
 from ..spec import Spec
 from .certificate import Certificate, certify
+from .detector import DetectorDesign, calibrate
 from .lq import LqGain, design_bank
 from .uimo import ObserverGains, SolverFailure, bound_explanation, largest_feasible, solve_lmi, solve_structured
 from .uimo_fast import solve_lmi_reduced
@@ -27,6 +29,7 @@ class Design:
     observer: ObserverGains
     certificate: Certificate
     alpha_requested: float | None  # None: 'max'
+    detector: DetectorDesign | None = None  # calibrated when compensation is 'gated'
 
 
 def design_observer(mm: Multimodel) -> ObserverGains:
@@ -72,4 +75,16 @@ def design(spec: Spec) -> Design:
     bank = design_bank(mm)
     gains = design_observer(mm)
     cert = certify(mm, gains)
-    return Design(spec, mm, bank, gains, cert, spec.observer.decay_rate)
+    d = Design(spec, mm, bank, gains, cert, spec.observer.decay_rate)
+    if spec.compensation == "gated":
+        d = dataclasses.replace(d, detector=calibrate(d, calibration_plant(spec)))
+    return d
+
+
+def calibration_plant(spec: Spec):
+    """The plant the detector is calibrated on: the spec's plant: section, else its multimodel."""
+    if spec.plant is None:
+        return None
+    from ..plant import NonlinearPlant
+
+    return NonlinearPlant(spec.plant, spec.sampling_time)
