@@ -37,9 +37,10 @@ plots: $(STAMP)
 	$(PY) -m mmdesign simulate specs/numerical.yaml --scenario step_fault --out /tmp/mmdesign-numerical.csv --plot docs/numerical_step_fault.png
 	$(PY) -m mmdesign simulate specs/reactor.yaml --scenario step_fault --out /tmp/mmdesign-reactor.csv --plot docs/reactor_step_fault.png
 
-## campaign: the fault-scenario suite of both examples, docs/campaign.md with one plot per case
+## campaign: the fault-scenario suite of both examples, and off/always/gated on the nonlinear reactor
+## (docs/campaign.md, one plot per case)
 campaign: $(STAMP)
-	$(PY) -m mmdesign campaign specs/numerical.yaml specs/reactor.yaml --out docs/campaign.md --plots docs/campaign
+	$(PY) -m mmdesign campaign specs/numerical.yaml specs/reactor.yaml specs/reactor_identified.yaml --out docs/campaign.md --plots docs/campaign
 
 ## firmware: cross-compile every generated controller for Cortex-M4F; size, stack, PIL report
 firmware: $(STAMP)

@@ -129,3 +129,160 @@ def report_markdown(results: list[CaseResult], plot_prefix: str | None = None) -
                 lines.append(f"![{spec} {r.case}]({plot_prefix}/{spec}_{r.case}.png)")
             lines.append("")
     return "\n".join(lines)
+
+
+# ---------------------------------------------------------------------------------------------
+# Validation on a nonlinear plant: off / always / gated compensation (docs/method.md, "Limits")
+
+PHASES = (("heating", 0, 150), ("hold", 150, 600), ("cooling", 600, 1000))
+PLANT_STEPS = 1000
+PLANT_FAULT_START = 300  # during the hold
+PLANT_SEEDS = (1, 2, 3, 4, 5)
+PLANT_NOISE = 0.05
+MODE_NAMES = ("off", "always", "gated")
+
+
+def plant_reference() -> tuple[tuple[int, float], ...]:
+    """Heating to 35 K, a hold, then cooling along a ramp of 1 K per 30 samples (1 K/h) to 25 K."""
+    ramp = tuple((600 + 30 * i, 35.0 - float(i)) for i in range(1, 11))
+    return ((0, 35.0),) + ramp
+
+
+@dataclass(frozen=True)
+class HeatLossPlant:
+    """A plant that loses ``loss`` W of its heating power from sample ``start`` on, unmeasured:
+    a plant disturbance, not a sensor fault. Its state carries the sample counter."""
+
+    inner: object
+    loss: float
+    start: int
+
+    @property
+    def n_states(self) -> int:
+        return self.inner.n_states + 1
+
+    @property
+    def state_names(self) -> tuple[str, ...]:
+        return tuple(getattr(self.inner, "state_names", ())) + ("k",)
+
+    def initial_state(self, scenario: Scenario) -> np.ndarray:
+        return np.concatenate([self.inner.initial_state(scenario), [0.0]])
+
+    def output(self):
+        import casadi as ca
+
+        x, u_prev = ca.SX.sym("x", self.n_states), ca.SX.sym("u_prev")
+        return ca.Function("plant_output", [x, u_prev], [self.inner.output()(x[:-1], u_prev)])
+
+    def update(self):
+        import casadi as ca
+
+        x, u = ca.SX.sym("x", self.n_states), ca.SX.sym("u")
+        k = x[-1]
+        q = u - ca.if_else(k >= self.start, self.loss, 0.0)
+        return ca.Function("plant_update", [x, u], [ca.vertcat(self.inner.update()(x[:-1], q), k + 1.0)])
+
+
+def plant_cases() -> list[tuple[str, str, FaultSignal | None, float, bool]]:
+    """(name, description, sensor fault, heat loss in W, is a sensor fault) of the campaign."""
+    k0 = PLANT_FAULT_START
+    return [
+        ("no_fault", "no fault", None, 0.0, False),
+        ("sensor_step", f"+3 K sensor step at k = {k0} (hold)", FaultSignal("step", k0, 3.0), 0.0, True),
+        ("sensor_drift", f"sensor drift to +3 K over 4 h from k = {k0}", FaultSignal("ramp", k0, 3.0, duration=120),
+         0.0, True),
+        ("intermittent", f"+3 K sensor fault, 1 h on / 1 h off, k = {k0} to 600",
+         FaultSignal("intermittent", k0, 3.0, stop=600, period=60.0, duty=0.5), 0.0, True),
+        ("heat_loss", f"unmeasured 30 W heat loss from k = {k0} (a plant disturbance)", None, 30.0, False),
+    ]
+
+
+@dataclass(frozen=True)
+class PlantCaseResult:
+    """One case and mode over the seeds: means of the per-seed figures, worst delay, summed alarms."""
+
+    case: str
+    description: str
+    mode: str
+    sensor_fault: bool
+    rms: dict  # phase -> tracking RMS of y_true - y_ref (mean over seeds)
+    rms_4h: float  # RMS over the 120 samples (4 h) after the fault start
+    delay: int | None  # worst detection delay in samples over the seeds (None: not detected on some seed)
+    false_alarms: int  # detections before the fault, or any in a case without a sensor fault
+    f_hat_rms: float  # RMS of f_hat - f from the fault start on
+
+
+def run_plant_campaign(d: Design, plant, plot_dir: Path | None = None,
+                       seeds: tuple[int, ...] = PLANT_SEEDS) -> list[PlantCaseResult]:
+    """Every case x mode x seed on ``plant``; the design must have a calibrated detector."""
+    from .plots import plot_modes
+
+    if d.detector is None:
+        raise ValueError("the plant campaign compares gated compensation: design with compensation: gated")
+    base = Scenario("campaign", PLANT_STEPS, plant_reference(), None, PLANT_NOISE, 0, None)
+    k0 = PLANT_FAULT_START
+    out = []
+    for name, description, fault, loss, sensor in plant_cases():
+        p = HeatLossPlant(plant, loss, k0) if loss else plant
+        runs: dict[str, list[Trajectory]] = {m: [] for m in MODE_NAMES}
+        for seed in seeds:
+            sc = dataclasses.replace(base, name=name, fault=fault, seed=seed)
+            for mode in MODE_NAMES:
+                runs[mode].append(simulate(d, sc, ftc=mode, plant=p))
+        for mode in MODE_NAMES:
+            trs = runs[mode]
+            rms = {ph: float(np.mean([_rms((t.y_true - t.y_ref)[a:b]) for t in trs])) for ph, a, b in PHASES}
+            delays, alarms = [], 0
+            for t in trs:
+                onsets = np.nonzero(np.diff(np.concatenate([[0], t.detected])) == 1)[0]
+                if sensor:
+                    alarms += int(np.sum(onsets < k0))
+                    after = onsets[onsets >= k0]
+                    delays.append(int(after[0] - k0) if len(after) else None)
+                else:
+                    alarms += len(onsets)
+            delay = None if (not delays or None in delays) else max(delays)
+            out.append(PlantCaseResult(
+                name, description, mode, sensor, rms,
+                float(np.mean([_rms((t.y_true - t.y_ref)[k0:k0 + 120]) for t in trs])), delay, alarms,
+                float(np.mean([_rms((t.f_hat - t.f)[k0:]) for t in trs]))))
+        if plot_dir is not None:
+            plot_dir.mkdir(parents=True, exist_ok=True)
+            plot_modes({m: runs[m][0] for m in MODE_NAMES}, plot_dir / f"{d.spec.name}_{name}.png",
+                       f"{d.spec.name} on its nonlinear plant: {description} (seed {seeds[0]})", k0)
+    return out
+
+
+def plant_report_markdown(results: list[PlantCaseResult], spec_name: str, plot_prefix: str | None = None) -> str:
+    """The nonlinear-plant part of docs/campaign.md."""
+    lines = [f"## {spec_name} on its nonlinear plant: off / always / gated compensation", "",
+             f"The controller designed from the identified multimodel runs against the first-principles plant "
+             f"(its `plant:` section). Reference: heating to 35 K, a hold, cooling along a 1 K/h ramp to 25 K; "
+             f"measurement noise {PLANT_NOISE} K; {len(PLANT_SEEDS)} seeds per case; faults start at "
+             f"k = {PLANT_FAULT_START} (10 h, during the hold). Figures are means over the seeds, except the "
+             "detection delay (the worst seed, in samples of 120 s) and the alarms (summed). *False alarms*: "
+             "detections before the fault, or any detection in a case without a sensor fault. "
+             "*RMS 4 h*: over the 120 samples after the fault start. *f-hat error*: RMS of f-hat - f from the "
+             "fault start on.", "",
+             "| case | mode | RMS heating | RMS hold | RMS cooling | RMS 4 h | detection delay | false alarms | "
+             "f-hat error |", "|---|---|---|---|---|---|---|---|---|"]
+    for r in results:
+        delay = "-" if not r.sensor_fault else ("not detected" if r.delay is None else str(r.delay))
+        lines.append(f"| {r.case} | {r.mode} | {r.rms['heating']:.3f} | {r.rms['hold']:.3f} | {r.rms['cooling']:.3f} "
+                     f"| {r.rms_4h:.3f} | {delay} | {r.false_alarms} | {r.f_hat_rms:.3f} |")
+    lines.append("")
+    better = [(a, g) for a in results for g in results
+              if a.case == g.case and a.mode == "always" and g.mode == "gated"]
+    rows = []
+    for a, g in better:
+        for ph, *_ in PHASES:
+            if a.rms[ph] < g.rms[ph] - 1e-3:
+                rows.append(f"| {a.case} | {ph} | {a.rms[ph]:.3f} | {g.rms[ph]:.3f} | {g.rms[ph] - a.rms[ph]:.3f} |")
+    if rows:
+        lines += ["Where always-on beats gated (docs/method.md, \"Limits\", says why):", "",
+                  "| case | phase | always | gated | gated - always |", "|---|---|---|---|---|", *rows, ""]
+    if plot_prefix is not None:
+        for name, *_ in plant_cases():
+            lines.append(f"![{spec_name} {name}]({plot_prefix}/{spec_name}_{name}.png)")
+        lines.append("")
+    return "\n".join(lines)

@@ -137,21 +137,36 @@ def cmd_verify(args: argparse.Namespace) -> int:
 
 
 def cmd_campaign(args: argparse.Namespace) -> int:
-    from .campaign import report_markdown, run_campaign
-    from .outputs import atomic_file
+    """The multimodel campaign for specs without a plant, the off/always/gated one on a nonlinear plant."""
+    import dataclasses
 
-    results = []
+    from .campaign import plant_report_markdown, report_markdown, run_campaign, run_plant_campaign
+    from .outputs import atomic_file
+    from .plant import NonlinearPlant
+
     plots = Path(args.plots) if args.plots else None
-    for path in args.spec:
-        d = _design(_spec(path))
-        results += run_campaign(d, plots)
     out = Path(args.out)
-    prefix = None
-    if plots is not None:
-        prefix = Path(os.path.relpath(plots, out.parent)).as_posix()
-    text = report_markdown(results, prefix)
+    prefix = Path(os.path.relpath(plots, out.parent)).as_posix() if plots is not None else None
+    results, parts = [], []
+    for path in args.spec:
+        spec = _spec(path)
+        pspec = _spec(args.plant) if args.plant else spec
+        if pspec.plant is None:
+            results += run_campaign(_design(spec), plots)
+            continue
+        if spec.compensation != "gated":  # the comparison needs a calibrated detector
+            spec = dataclasses.replace(spec, compensation="gated")
+        d = _design(spec)
+        rows = run_plant_campaign(d, NonlinearPlant(pspec.plant, spec.sampling_time), plots)
+        parts.append(plant_report_markdown(rows, spec.name, prefix))
+        for r in rows:
+            delay = "-" if r.delay is None else r.delay
+            print(f"{spec.name:>12} {r.case:<14} {r.mode:<7} RMS " + " ".join(f"{v:.3f}" for v in r.rms.values())
+                  + f"  4 h {r.rms_4h:.3f}  delay {delay}  false alarms {r.false_alarms}")
+    text = report_markdown(results, prefix) if results else "# Fault-scenario campaign\n"
+    text = "\n".join([text] + parts)
     with atomic_file(out) as tmp:
-        tmp.write_text(text + "\n")
+        tmp.write_text(text.rstrip("\n") + "\n")
     worse = [r for r in results if r.rms_ftc > r.rms_nominal]
     for r in results:
         print(f"{r.spec:>12} {r.case:<26} RMS ftc {r.rms_ftc:.3g}  no ftc {r.rms_nominal:.3g}  "
@@ -255,6 +270,9 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("spec", nargs="+")
     c.add_argument("--out", metavar="FILE.md", default="docs/campaign.md")
     c.add_argument("--plots", metavar="DIR", help="one PNG per case in DIR")
+    c.add_argument("--plant", metavar="PLANT_SPEC.yaml",
+                   help="run every listed spec's off/always/gated campaign against the plant: section of this spec "
+                        "(a spec that has its own plant: section runs against it by default)")
     c.set_defaults(func=cmd_campaign)
     c = sub.add_parser("verify", help="C against the Python reference on every scenario (exit 4 on mismatch)")
     c.add_argument("spec")

@@ -67,3 +67,31 @@ def plot_run(ftc: Trajectory, nominal: Trajectory | None, path: Path, title: str
     fig.tight_layout()
     fig.savefig(path, dpi=80)
     plt.close(fig)
+
+
+def plot_modes(runs: dict, path: Path, title: str, fault_start: int) -> None:
+    """Write a PNG comparing compensation modes on one run: true output and reference, control,
+    fault and its estimate, and when the detector reports a fault."""
+    first = next(iter(runs.values()))
+    k = np.arange(first.steps)
+    fig, ax = plt.subplots(4, 1, figsize=(9, 8), sharex=True)
+    ax[0].plot(k, first.y_ref, "k--", lw=1, label="reference")
+    for mode, tr in runs.items():
+        ax[0].plot(k, tr.y_true, lw=1, label=f"true output, {mode}")
+        ax[1].step(k, tr.u, where="post", lw=0.8, label=mode)
+        ax[2].plot(k, tr.f_hat, lw=0.8, label=f"f-hat, {mode}")
+        if tr.detected is not None:
+            ax[3].step(k, tr.detected, where="post", lw=1, label=mode)
+    ax[2].plot(k, first.f, "k", lw=1.2, label="sensor fault f")
+    for a in ax:
+        a.axvline(fault_start, color="grey", lw=0.6, ls=":")
+        a.legend(fontsize=7, loc="best")
+    ax[0].set_ylabel("temperature")
+    ax[1].set_ylabel("control")
+    ax[2].set_ylabel("fault")
+    ax[3].set_ylabel("detected")
+    ax[3].set_xlabel("sample k")
+    ax[0].set_title(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=80)
+    plt.close(fig)

@@ -95,12 +95,12 @@ class StateLayout:
     @property
     def det(self) -> int:
         """Detector: b, b_s, b_frozen, g+, g-, engaged, re-arm count, samples since a reference
-        change, previous reference (9 entries from here)."""
+        change, previous reference, held compensation (10 entries from here)."""
         return self.n + 6 + 2 * self.Nm
 
     @property
     def size(self) -> int:
-        return self.n + 15 + 2 * self.Nm
+        return self.n + 16 + 2 * self.Nm
 
 
 def initial_state(d: Design) -> np.ndarray:
@@ -132,7 +132,7 @@ def controller_step(d: Design) -> ca.Function:
 
     xhat = z - E * y  # eq. (14)
     f_hat = xhat[n]
-    det_next, detected, comp = _detector(d, s[lay.det:lay.det + 9], f_hat, yc)
+    det_next, detected, comp = _detector(d, s[lay.det:lay.det + 10], f_hat, yc)
     # fault-corrected output, eqs. (47)-(49): ftc = 1 always, 0 off, 2 gated by the detector
     correction = ca.if_else(ftc == 2, comp, ca.if_else(ftc == 1, f_hat, 0.0))
     y_tilde = y - F * correction
@@ -206,7 +206,7 @@ def _detector(d: Design, q: ca.SX, r: ca.SX, yc: ca.SX) -> tuple[ca.SX, ca.SX, c
     det = d.detector
     if det is None:
         return q, ca.SX(0), ca.SX(0)
-    b, bs, bf, gp, gm, eng, cnt, since, y_prev = (q[i] for i in range(9))
+    b, bs, bf, gp, gm, eng, cnt, since, y_prev, held = (q[i] for i in range(10))
     since_n = ca.if_else(yc != y_prev, 0.0, ca.fmin(since + 1.0, float(det.settle)))
     armed = since_n >= det.settle
     dk = r - b
@@ -216,23 +216,27 @@ def _detector(d: Design, q: ca.SX, r: ca.SX, yc: ca.SX) -> tuple[ca.SX, ca.SX, c
     rest = ca.logic_and(gp_n == 0.0, gm_n == 0.0)
     b_rest = b + det.forgetting * (r - b)
     # not engaged: detect, or adapt the baseline while at rest
-    b_idle = ca.if_else(ca.logic_and(ca.logic_not(alarm), rest), b_rest, b)
-    bs_idle = ca.if_else(ca.logic_and(ca.logic_not(alarm), rest), b_rest, bs)
+    adapt = ca.logic_and(ca.logic_not(alarm), rest)
+    b_idle = ca.if_else(adapt, b_rest, b)
+    bs_idle = ca.if_else(adapt, b_rest, bs)
     bf_idle = ca.if_else(alarm, bs, bf)
-    g_keep = ca.logic_not(alarm)
-    # engaged: count samples back at the frozen baseline; end the detection after `rearm`
+    c_idle = ca.if_else(alarm, r - bs, 0.0)
+    # engaged: count samples back at the frozen baseline and end the detection after `rearm`;
+    # while the operating point moves, hold the compensation and rebase the baseline under it
     cnt_eng = ca.if_else(ca.fabs(r - bf) < det.nu, cnt + 1.0, 0.0)
     over = cnt_eng >= det.rearm
+    bf_eng = ca.if_else(over, bf, ca.if_else(armed, bf, r - held))
+    c_eng = ca.if_else(over, 0.0, ca.if_else(armed, r - bf, held))
     engaged = eng > 0.5
     b_n = ca.if_else(engaged, ca.if_else(over, bf, b), b_idle)
     bs_n = ca.if_else(engaged, ca.if_else(over, bf, bs), bs_idle)
-    bf_n = ca.if_else(engaged, bf, bf_idle)
-    gp_out = ca.if_else(engaged, 0.0, ca.if_else(g_keep, gp_n, 0.0))
-    gm_out = ca.if_else(engaged, 0.0, ca.if_else(g_keep, gm_n, 0.0))
+    bf_n = ca.if_else(engaged, bf_eng, bf_idle)
+    gp_out = ca.if_else(engaged, 0.0, ca.if_else(alarm, 0.0, gp_n))
+    gm_out = ca.if_else(engaged, 0.0, ca.if_else(alarm, 0.0, gm_n))
     eng_n = ca.if_else(engaged, ca.if_else(over, 0.0, 1.0), ca.if_else(alarm, 1.0, 0.0))
     cnt_n = ca.if_else(engaged, ca.if_else(over, 0.0, cnt_eng), 0.0)
-    comp = ca.if_else(eng_n > 0.5, r - bf_n, 0.0)
-    return ca.vertcat(b_n, bs_n, bf_n, gp_out, gm_out, eng_n, cnt_n, since_n, yc), eng_n, comp
+    comp = ca.if_else(engaged, c_eng, c_idle)
+    return ca.vertcat(b_n, bs_n, bf_n, gp_out, gm_out, eng_n, cnt_n, since_n, yc, comp), eng_n, comp
 
 
 class Plant(Protocol):

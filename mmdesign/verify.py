@@ -23,6 +23,7 @@ import numpy as np
 
 from .build import CompiledController, compiled_controller
 from .design import Design
+from .errors import DesignError
 from .reference import Plant, Trajectory, modes, simulate, simulate_with
 
 TOLERANCE = 1e-9
@@ -222,9 +223,39 @@ def verify_design(d: Design, controller: CompiledController | None = None, plant
     for sc in d.spec.scenarios:
         for mode in modes(d):  # always, off, and gated when the design has a detector
             py = simulate(d, sc, ftc=mode, plant=plant)
+            check_reference_is_insensitive(d, sc, mode, plant, py, default_tol, precision)
             c = simulate_with(controller, d, sc, ftc=mode, plant=plant)
             report.runs.append(compare(py, c, d, tolerance, tie_margin))
     return report
+
+
+PROBE = 1e-12  # relative change of the reference in the sensitivity probe
+ROUNDING_MARGIN = 10.0  # rounding errors accumulated over a run, in unit roundoffs
+
+
+def check_reference_is_insensitive(d: Design, scenario, mode, plant: Plant | None, py: Trajectory,
+                                   tolerance: float, precision: str = "double") -> float:
+    """Run the reference again with the reference signal changed by 1e-12 of its size. In a closed
+    loop that is stable along the run the change stays of that order; where it grows beyond a tenth
+    of the tolerance, rounding differences grow the same way, so no implementation can match the
+    reference sample by sample: that is a design problem (exit 3), not a C one. Returns the gain
+    (growth per unit of relative change); refused when gain * 10 unit roundoffs > tolerance."""
+    import dataclasses
+
+    span = max(max(abs(v) for _, v in scenario.reference), 1.0)
+    ref = tuple((k, v * (1.0 + PROBE) + PROBE * span) for k, v in scenario.reference)
+    probe = simulate(d, dataclasses.replace(scenario, reference=ref), ftc=mode, plant=plant)
+    u_span = d.spec.controller.u_max - d.spec.controller.u_min
+    gain = float(np.max(np.abs(probe.u - py.u))) / u_span / PROBE
+    unit = 6e-8 if precision == "float" else 2.2e-16  # unit roundoff of the build
+    if not np.isfinite(gain) or gain * ROUNDING_MARGIN * unit > tolerance:
+        label = mode if isinstance(mode, str) else ("ftc" if mode else "no ftc")
+        raise DesignError(
+            f"the closed loop of scenario '{scenario.name}' ({label}) is not stable along the run: it amplifies "
+            f"a small change of the reference {gain:.2g} times, so rounding differences grow the same way and "
+            "the C cannot be verified sample by sample. Make the loop gentler (larger controller.R or smaller "
+            "controller.Q), the blending smoother (larger activation.sigma), or the scenario milder")
+    return gain
 
 
 verify_spec = verify_design

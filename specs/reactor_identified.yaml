@@ -1,5 +1,5 @@
 # mmdesign: written by `mmdesign identify reactor_plant.yaml --excite`; every section but partial_models and name is the source's.
-# mmdesign: Source sha256 4aad0d0e09e0357c; data: excitation of the plant (seed 1, 1800 samples, levels in [0, 230], holds of 30-120 samples, noise 0.05).
+# mmdesign: Source sha256 deab67c6096a2fe5; data: excitation of the plant (seed 1, 1800 samples, levels in [0, 230], holds of 30-120 samples, noise 0.05).
 # mmdesign: Validation NRMSE 0.0660, RMSE 0.6274, peak error 2.293 at k = 1480; training input range [0, 220.551].
 # The jacketed batch reactor from first principles, the plant of which the paper's section 6.2
 # identifies a multimodel (docs/identification.md). specs/reactor_plant.yaml is the source: its
@@ -88,6 +88,11 @@ activation:
   centers: [40.0, 125.0, 210.0]   # W
   sigma: 60.0                     # W
 fault: {F: 1.0}
+# Gated compensation (docs/method.md): the identified model's error (about 0.4 K at the hold) would
+# otherwise be compensated as if it were a sensor fault. The detector's drift and threshold are
+# calibrated at design time on fault-free runs against the plant: section below, at 0.05 K noise.
+compensation: gated
+detector: {false_alarm_rate: 1.0e-6, forgetting: 0.02, settle: 150, rearm: 30, noise_std: 0.05, seeds: 3}
 observer: {decay_rate: max}       # the largest certified: it depends on the identified poles
 controller:
   # LQ weights: K^-2 on the states, (K s)^-2 on the integral state

@@ -41,3 +41,24 @@ def libs(designs):
     from mmdesign.build import compiled_controller
 
     return {name: compiled_controller(d) for name, d in designs.items()}
+
+
+@pytest.fixture(scope="session")
+def gated_reactor():
+    """The identified reactor (compensation: gated) and its nonlinear plant."""
+    from mmdesign.design import design
+    from mmdesign.plant import NonlinearPlant
+    from mmdesign.spec import load_spec
+
+    spec = load_spec(SPECS / "reactor_identified.yaml")
+    assert spec.compensation == "gated" and spec.plant is not None
+    return design(spec), NonlinearPlant(spec.plant, spec.sampling_time)
+
+
+@pytest.fixture(scope="session")
+def plant_campaign(gated_reactor):
+    """The off / always / gated campaign on the nonlinear reactor (all cases, all seeds), run once."""
+    from mmdesign.campaign import run_plant_campaign
+
+    d, plant = gated_reactor
+    return {(r.case, r.mode): r for r in run_plant_campaign(d, plant)}

@@ -38,8 +38,11 @@ def test_report_lists_every_case(results):
         assert f"| {r.case} |" in text and f"campaign/{r.spec}_{r.case}.png" in text
 
 
-def test_committed_campaign_report_is_current(results):
-    """docs/campaign.md is written by `make campaign`; it must match a fresh run."""
+def test_committed_campaign_report_is_current(results, plant_campaign, gated_reactor):
+    """docs/campaign.md is written by `make campaign`; it must match a fresh run of both parts."""
+    from mmdesign.campaign import plant_report_markdown
+
     flat = [r for rs in results.values() for r in rs]
+    plant_part = plant_report_markdown(list(plant_campaign.values()), gated_reactor[0].spec.name, "campaign")
     committed = (ROOT / "docs" / "campaign.md").read_text()
-    assert committed == report_markdown(flat, "campaign") + "\n"
+    assert committed == "\n".join([report_markdown(flat, "campaign"), plant_part]).rstrip("\n") + "\n"

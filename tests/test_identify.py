@@ -255,7 +255,10 @@ def test_c_and_python_agree_against_the_nonlinear_reactor(identified_design):
     report = verify_design(d, plant=plant)
     print("\n" + report.text())
     assert report.ok and all(r.tolerance == 1e-9 for r in report.runs)
-    assert len(report.runs) == 2 * len(d.spec.scenarios)
+    from mmdesign.reference import modes
+
+    assert "gated" in modes(d)  # the shipped identified reactor compensates gated by its detector
+    assert len(report.runs) == len(modes(d)) * len(d.spec.scenarios)
 
 
 def test_simulate_against_the_nonlinear_plant_with_both_backends(tmp_path):

@@ -96,3 +96,28 @@ def test_random_spec_sweep_mostly_designs():
         except (DesignError, SpecError):
             pass
     assert designed >= 10
+
+
+UNSTABLE = """name: rnd
+sampling_time: 60.0
+partial_models:
+  - {A: [[0.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0]], B: [[2.0], [0.0], [0.0], [0.0]], C: [[1.0, 0.0, 0.0, 0.0]]}
+  - {A: [[0.0, 0.0], [0.0, 0.0]], B: [[0.0], [1.0]], C: [[0.0, 1.0]]}
+  - {A: [[0.0]], B: [[1.0]], C: [[0.5]]}
+activation: {variable: u, centers: [0.0, 0.5, 1.0], sigma: 0.05}
+fault: {F: 1.0}
+observer: {decay_rate: 0.01}
+controller: {Q: {state: 1.0, integral: 0.1}, R: 1.0, u_min: -1.0, u_max: 1.0, u_initial: 0.0}
+supervisor: {zeta: 1.0, beta: 1.0, delta: 0.2}
+scenarios:
+  - {name: run, steps: 120, reference: [[0, 0.1], [60, -0.1]], fault: {shape: step, start: 30, magnitude: 0.05},
+     noise_std: 0.001, seed: 1, x0: [[0.1, 0.1, 0.1, 0.1], [0.1, 0.1], [0.1]]}
+"""
+
+
+def test_a_closed_loop_that_amplifies_rounding_is_refused_as_a_design_error():
+    """Found by hypothesis: a certified design whose blended closed loop is unstable on its
+    scenario. C and Python then part at the rounding level and the gap grows x10 every 3 samples;
+    that is refused with a design error, not reported as a C mismatch."""
+    with pytest.raises(DesignError, match="not stable along the run"):
+        verify_design(design(parse_spec(UNSTABLE, "rnd.yaml")))

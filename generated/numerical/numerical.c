@@ -138,6 +138,7 @@ void numerical_init(numerical_state_t *s)
     s->det_gp = NUMERICAL_ZERO;
     s->det_gm = NUMERICAL_ZERO;
     s->det_y_ref = NUMERICAL_ZERO;
+    s->det_held = NUMERICAL_ZERO;
     s->det_since = 0u;
     s->det_count = 0u;
     s->detected = 0;

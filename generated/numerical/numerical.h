@@ -52,6 +52,7 @@ typedef struct {
     numerical_real_t det_gp;             /* CUSUM g+(k-1) */
     numerical_real_t det_gm;             /* CUSUM g-(k-1) */
     numerical_real_t det_y_ref;          /* y_c(k-1), to see reference changes */
+    numerical_real_t det_held;           /* correction of k-1, held while the operating point moves */
     unsigned int det_since;                /* samples since a reference change, saturated at the settling time */
     unsigned int det_count;                /* samples back at the baseline while detected */
     int detected;                          /* 1 while a fault is detected */

@@ -149,6 +149,7 @@ void reactor_init(reactor_state_t *s)
     s->det_gp = REACTOR_ZERO;
     s->det_gm = REACTOR_ZERO;
     s->det_y_ref = REACTOR_ZERO;
+    s->det_held = REACTOR_ZERO;
     s->det_since = 0u;
     s->det_count = 0u;
     s->detected = 0;

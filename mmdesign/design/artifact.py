@@ -50,6 +50,8 @@ def design_record(d: Design) -> dict[str, Any]:
         "controller_poles": [[_plain(complex(p)) for p in b.poles] for b in d.bank],
         "controller_spectral_radius": [b.spectral_radius for b in d.bank],
         "certificate": {k: _plain(v) for k, v in d.certificate.as_dict().items()},
+        "compensation": d.spec.compensation,
+        "detector": None if d.detector is None else {k: _plain(v) for k, v in d.detector.as_dict().items()},
     }
 
 
@@ -69,6 +71,12 @@ def summary(d: Design) -> str:
              f"certificate: {c.pairs} LMI blocks, min eig {c.lmi_min_eig:.3g} (relative {c.lmi_min_eig_relative:.3g}); "
              f"max rho(N_ij) = {c.max_spectral_radius:.6g} < sqrt(1-2 alpha) = {c.rate_bound:.6g}; "
              f"cond(X) = {c.X_cond:.3g}; (24) residual {c.equality_residual:.2g}"]
+    if d.detector is not None:
+        det = d.detector
+        lines.append(f"detector: CUSUM drift nu = {det.nu:.4g}, threshold h = {det.h:.4g} (noise-driven sigma_d "
+                     f"= {det.sigma_d:.3g}, model error {det.nu_model:.3g}), baseline lambda {det.forgetting:g}, "
+                     f"settle {det.settle}, re-arm {det.rearm}; {det.calibration_runs} fault-free calibration "
+                     f"runs, {det.calibration_alarms} alarms")
     for i, b in enumerate(d.bank):
         poles = ", ".join(f"{p.real:.4g}{p.imag:+.3g}j" if abs(p.imag) > 1e-12 else f"{p.real:.4g}" for p in b.poles)
         lines.append(f"controller {i}: K = [{', '.join(f'{k:.6g}' for k in b.K)}], "

@@ -10,8 +10,12 @@ a detection when either exceeds h. Detection is inhibited for ``settle`` samples
 after every reference change, where the model error moves with the operating point. The baseline
 adapts only while the CUSUM is at rest (g+ = g- = 0), so a suspected change does not leak into it.
 On detection the compensation uses r - b_s, where b_s is the baseline at the estimated change time
-(the last sample at rest). The detection ends after ``rearm`` consecutive samples with
-|r - b_s| < nu (the fault is gone); the CUSUM restarts from b_s.
+(the last sample at rest). While the operating point moves (the inhibited samples after a reference
+change) a change of r is mostly model error, so the compensation is held at its last value and the
+frozen baseline is rebased under it (b_f = r - held value): the fault is assumed not to change during
+the transient, and the compensation goes on from where it was once the operating point has settled.
+The detection ends after ``rearm`` consecutive samples with |r - b_f| < nu (the fault is gone);
+the CUSUM restarts from b_f.
 
 :func:`calibrate` designs nu and h from fault-free closed-loop runs: nu covers the largest
 |d| that the model error alone produces on armed samples (noise-free runs), plus two noise
@@ -57,7 +61,7 @@ def run_detector(r: np.ndarray, y_ref: np.ndarray, det: DetectorDesign) -> tuple
     """The detector of the reference and the C, replayed in numpy: (detected(k), r(k) - b_s(k) or 0).
 
     Same order of operations as ``reference.controller_step`` (used for the calibration only)."""
-    b = bs = bf = gp = gm = 0.0
+    b = bs = bf = gp = gm = held = 0.0
     engaged, count, since, y_prev = False, 0, 0, 0.0
     detected = np.zeros(len(r), dtype=int)
     comp = np.zeros(len(r))
@@ -65,12 +69,14 @@ def run_detector(r: np.ndarray, y_ref: np.ndarray, det: DetectorDesign) -> tuple
         since = 0 if yk != y_prev else min(since + 1, det.settle)
         y_prev = yk
         armed = since >= det.settle
+        c = 0.0
         if not engaged:
             d = rk - b
             gp = max(0.0, gp + d - det.nu) if armed else 0.0
             gm = max(0.0, gm - d - det.nu) if armed else 0.0
             if gp > det.h or gm > det.h:
                 engaged, bf, count, gp, gm = True, bs, 0, 0.0, 0.0
+                c = rk - bf
             elif gp == 0.0 and gm == 0.0:
                 b = b + det.forgetting * (rk - b)
                 bs = b
@@ -78,8 +84,14 @@ def run_detector(r: np.ndarray, y_ref: np.ndarray, det: DetectorDesign) -> tuple
             count = count + 1 if abs(rk - bf) < det.nu else 0
             if count >= det.rearm:
                 engaged, count, b, bs = False, 0, bf, bf
+            elif armed:
+                c = rk - bf
+            else:  # the operating point moves: hold the compensation, rebase under it
+                c = held
+                bf = rk - held
+        held = c
         detected[k] = int(engaged)
-        comp[k] = rk - bf if engaged else 0.0
+        comp[k] = c
     return detected, comp
 
 
