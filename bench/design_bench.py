@@ -1,15 +1,14 @@
 """Design time and peak memory, one subprocess per design (bench/design_worker.py).
 
-The parent starts the worker, polls its peak resident set size (``VmHWM`` in
-/proc/<pid>/status) every 0.2 s, and ends it at the timeout; the worker reports its own
-``getrusage(RUSAGE_SELF).ru_maxrss`` when it finishes. The address space of a worker is capped
+The parent spawns the worker (no fork of the parent's memory), polls its peak resident set
+size (``VmHWM`` in /proc/<pid>/status) every 0.2 s, and ends it at the timeout; the worker
+reports its own VmHWM when it finishes. The worker caps its address space
 (:data:`MEMORY_CAP_GB`) so that a formulation that does not fit fails inside its own process
 instead of pushing the machine into the OOM killer.
 """
 from __future__ import annotations
 
 import json
-import resource
 import subprocess
 import sys
 import time
@@ -24,7 +23,7 @@ MEMORY_CAP_GB = 14.0
 class DesignRun:
     spec: str
     synthesis: str
-    status: str  # "ok", "timeout", "failed", "infeasible"
+    status: str  # "ok", "timeout", "out of memory", "failed", "infeasible"
     wall_s: float  # process wall time (start, imports, design, exit)
     design_s: float | None  # time of mmdesign.design.design inside the worker
     peak_mb: float | None
@@ -34,6 +33,8 @@ class DesignRun:
     def time_text(self) -> str:
         if self.status == "timeout":
             return f"> {self.timeout_s:.0f} s (timeout)"
+        if self.status == "out of memory":
+            return f"out of memory (> {MEMORY_CAP_GB:.0f} GB address space) after {self.wall_s:.0f} s"
         if self.status != "ok":
             return f"{self.status} after {self.wall_s:.1f} s"
         return f"{self.design_s:.2f} s"
@@ -41,7 +42,7 @@ class DesignRun:
     def memory_text(self) -> str:
         if self.peak_mb is None:
             return "?"
-        prefix = ">= " if self.status == "timeout" else ""
+        prefix = ">= " if self.status in ("timeout", "out of memory") else ""
         return f"{prefix}{self.peak_mb / 1024:.2f} GB" if self.peak_mb >= 1024 else f"{prefix}{self.peak_mb:.0f} MB"
 
 
@@ -55,17 +56,11 @@ def _vmhwm_mb(pid: int) -> float | None:
     return None
 
 
-def _cap_memory() -> None:
-    cap = int(MEMORY_CAP_GB * 1024 ** 3)
-    resource.setrlimit(resource.RLIMIT_AS, (cap, cap))
-
-
 def run_design(spec: str, synthesis: str, timeout_s: float, python: str = sys.executable) -> DesignRun:
     """One design of ``spec`` ('synth<Nm>' or a spec path) with ``synthesis``, in a fresh process."""
-    cmd = [python, "-m", "bench.design_worker", spec, synthesis]
+    cmd = [python, "-m", "bench.design_worker", spec, synthesis, str(MEMORY_CAP_GB)]
     t0 = time.perf_counter()
-    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            preexec_fn=_cap_memory)
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     peak = None
     status = None
     while True:
@@ -91,7 +86,9 @@ def run_design(spec: str, synthesis: str, timeout_s: float, python: str = sys.ex
             break
     if proc.returncode != 0 or not info:
         tail = (err.strip().splitlines() or ["no output"])[-1][:200]
-        return DesignRun(spec, synthesis, "failed", wall, None, peak, timeout_s, {"error": tail})
+        oom = "memory allocation" in err or "MemoryError" in err or "std::bad_alloc" in err
+        return DesignRun(spec, synthesis, "out of memory" if oom else "failed", wall, None, peak, timeout_s,
+                         {"error": tail})
     peak = max(peak or 0.0, float(info.get("maxrss_mb", 0.0)))
     return DesignRun(spec, synthesis, "ok" if info["ok"] else "infeasible", wall, info["design_s"], peak,
                      timeout_s, info)

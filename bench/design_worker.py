@@ -1,10 +1,14 @@
 """One observer design in its own process, for the design-time benchmark (bench/design_bench.py).
 
-    python -m bench.design_worker SPEC SYNTHESIS
+    python -m bench.design_worker SPEC SYNTHESIS [MEMORY_CAP_GB]
 
 SPEC is ``synth<Nm>`` (bench/synth.py, seed 0) or the path of a spec file. Prints one JSON line:
 the time of ``mmdesign.design.design`` (spec -> certified design), the certificate's figures
-and the process's peak resident set size.
+and the process's peak resident set size, ``VmHWM`` of /proc/self/status: the high-water mark
+of this program's own memory. (``ru_maxrss`` is not used: Linux carries the high-water mark
+of the pre-exec copy of a forking parent into it, so a small design started from a large
+parent would report the parent's size.) The optional cap limits the address space
+(RLIMIT_AS), set here rather than by the parent so that the parent can spawn without forking.
 """
 from __future__ import annotations
 
@@ -38,7 +42,21 @@ def _block_diagonal(X, blocks) -> bool:
     return bool(np.all(X[~mask] == 0.0))
 
 
+def peak_mb() -> float:
+    """VmHWM of this process in MB (ru_maxrss where /proc is missing)."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
 def main(argv: list[str]) -> int:
+    if len(argv) > 3:
+        cap = int(float(argv[3]) * 1024 ** 3)
+        resource.setrlimit(resource.RLIMIT_AS, (cap, cap))
     from bench.synth import with_synthesis
     from mmdesign.design import design
     from mmdesign.errors import DesignError
@@ -49,14 +67,14 @@ def main(argv: list[str]) -> int:
         d = design(spec)
     except DesignError as exc:
         print(json.dumps({"ok": False, "error": str(exc)[:300], "design_s": time.perf_counter() - t0,
-                          "maxrss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+                          "maxrss_mb": peak_mb()}))
         return 0
     t = time.perf_counter() - t0
     c, g = d.certificate, d.observer
     import numpy as np
 
     print(json.dumps({
-        "ok": True, "design_s": t, "maxrss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+        "ok": True, "design_s": t, "maxrss_mb": peak_mb(),
         "Nm": d.mm.Nm, "n": d.mm.n, "alpha": g.alpha, "synthesis": g.synthesis, "solver": g.solver,
         "margin": g.margin, "lmi_min_eig_relative": c.lmi_min_eig_relative,
         "decrease_min_eig": c.decrease_min_eig, "max_spectral_radius": c.max_spectral_radius,

@@ -34,7 +34,7 @@ if str(ROOT) not in sys.path:
 import numpy as np  # noqa: E402
 
 from bench import lower_bound, step  # noqa: E402
-from bench.design_bench import DesignRun, run_design  # noqa: E402
+from bench.design_bench import MEMORY_CAP_GB, DesignRun, run_design  # noqa: E402
 from bench.synth import synthetic_spec, with_synthesis  # noqa: E402
 
 STEP_SIZES = (2, 4, 8, 16)
@@ -67,6 +67,7 @@ class StepResult:
     bound: float
     match: step.Match
     synthesis: str
+    mu_cached: float | None = None  # experiment: ours with mu(u(k)) kept for the next sample
 
     @property
     def lb_ratio(self) -> float:
@@ -105,11 +106,17 @@ def bench_step(spec, work: Path, timing: bool = True) -> StepResult:
     cp = step.callgrind(peer, inputs, K)
     count = lower_bound.structural_count(d)
     bound = lower_bound.instruction_bound(count, co["exp_instructions"])
+    mu_cached = None
+    exp_prog = step.build_ours_mu_cached(d, folder / "ours_mu_cached")
+    if exp_prog is not None:
+        same = step.compare_outputs(step.dump(ours, inputs, d), step.dump(exp_prog, inputs, d), d)
+        if same.ok:
+            mu_cached = step.callgrind(exp_prog, inputs, K)["instructions"]
     ours_ns = step.ns_per_step(ours, inputs, K) if timing else None
     peer_ns = step.ns_per_step(peer, inputs, K) if timing else None
     return StepResult(spec.name, d.mm.Nm, d.mm.n, K, co["instructions"], cp["instructions"], ours_ns, peer_ns,
                       co["exp_instructions"], co["exp_calls"], cp["exp_calls"], count,
-                      lower_bound.shipped_count(d), bound, match, d.observer.synthesis)
+                      lower_bound.shipped_count(d), bound, match, d.observer.synthesis, mu_cached)
 
 
 def growth(results: list[StepResult], attr: str) -> tuple[float, float]:
@@ -157,11 +164,12 @@ def bench_reference(steps: int, old_too: bool) -> dict:
 
 # --------------------------------------------------------------------------- design
 
-def bench_design(smoke: bool, baseline_timeout: float) -> list[tuple[int | str, DesignRun, DesignRun]]:
+def bench_design(smoke: bool, baseline_timeout: float, baseline_timeout_small: float = BASELINE_TIMEOUT_SMALL_S
+                 ) -> list[tuple[int | str, DesignRun, DesignRun]]:
     rows = []
     sizes = (2,) if smoke else DESIGN_SIZES
     for Nm in sizes:
-        to_base = baseline_timeout if Nm >= 8 else max(baseline_timeout, BASELINE_TIMEOUT_SMALL_S)
+        to_base = baseline_timeout if Nm >= 8 else baseline_timeout_small
         if smoke:
             to_base = 60.0
         ours = run_design(f"synth{Nm}", "lmi_reduced", REDUCED_TIMEOUT_S)
@@ -173,7 +181,7 @@ def bench_design(smoke: bool, baseline_timeout: float) -> list[tuple[int | str, 
         for name in ("numerical", "reactor"):
             path = str(ROOT / "specs" / f"{name}.yaml")
             ours = run_design(path, "lmi_reduced", REDUCED_TIMEOUT_S)
-            base = run_design(path, "lmi", BASELINE_TIMEOUT_SMALL_S)
+            base = run_design(path, "lmi", baseline_timeout_small)
             rows.append((name, base, ours))
             print(f"  design {name}: lmi {base.time_text()}, lmi_reduced {ours.time_text()}", flush=True)
     return rows
@@ -227,7 +235,8 @@ def _yes(ok: bool) -> str:
     return "met" if ok else "**not met**"
 
 
-def render_report(steps: list[StepResult], designs, ref: dict, seconds: float, smoke: bool) -> str:
+def render_report(steps: list[StepResult], designs, ref: dict, seconds: float, smoke: bool,
+                  timeouts: tuple[float, float] = (BASELINE_TIMEOUT_SMALL_S, BASELINE_TIMEOUT_S)) -> str:
     L: list[str] = []
     L.append("# Benchmarks")
     L.append("")
@@ -283,6 +292,18 @@ def render_report(steps: list[StepResult], designs, ref: dict, seconds: float, s
                  + " (specs in table order); the bound needs Nm, since mu(u(k-1)) was computed at the "
                    "previous sample as mu(u(k)).")
         L.append("")
+        if any(r.mu_cached is not None for r in steps):
+            L.append("Experiment (not the shipped template): the same rendered C with mu(u(k)) kept for the next "
+                     "sample instead of evaluating mu(u(k-1)) again (`bench/step.py`, `build_ours_mu_cached`; "
+                     "outputs checked equal to ours):")
+            L.append("")
+            L.append("| spec | ours | mu kept | ours / bound | mu kept / bound |")
+            L.append("|---|---|---|---|---|")
+            for r in steps:
+                if r.mu_cached is not None:
+                    L.append(f"| {r.spec} | {r.ours:.0f} | {r.mu_cached:.0f} | {r.lb_ratio:.2f} | "
+                             f"{r.mu_cached / r.bound:.2f} |")
+            L.append("")
         L.append("The operation count that `mmdesign.codegen.operation_count` reports (and the generated C's "
                  "header comment prints), against the structural count used here:")
         L.append("")
@@ -309,8 +330,9 @@ def render_report(steps: list[StepResult], designs, ref: dict, seconds: float, s
              "block-diagonal X, W free, exact small cones (`design.uimo_fast.solve_lmi_reduced`; "
              "docs/method.md, \"Design-time reformulations\"). Synthetic specs: n_i = 4, decay rate 0.9 of "
              "the bound (1 - rho_max^2)/2. Timeouts: "
-             f"{BASELINE_TIMEOUT_SMALL_S:.0f} s for lmi up to Nm = 6, {BASELINE_TIMEOUT_S:.0f} s from Nm = 8; "
-             f"address space capped at {14:.0f} GB per process.")
+             f"{timeouts[0]:.0f} s for lmi up to Nm = 6, {timeouts[1]:.0f} s from Nm = 8; "
+             f"address space capped at {MEMORY_CAP_GB:.0f} GB per process (a formulation that needs more "
+             "fails inside its own process, reported as out of memory).")
     L.append("")
     L.append("| spec | Nm | n | lmi time | lmi peak | lmi_reduced time | lmi_reduced peak | speed-up | alpha "
              "| certified (rel. LMI margin, max rho / bound) | max abs K-bar (lmi / reduced) |")
@@ -387,7 +409,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--smoke", action="store_true", help="tiny sizes: the machinery only (tests)")
     ap.add_argument("--out", type=Path, default=ROOT / "docs" / "benchmarks.md")
-    ap.add_argument("--baseline-timeout", type=float, default=BASELINE_TIMEOUT_S)
+    ap.add_argument("--baseline-timeout", type=float, default=BASELINE_TIMEOUT_S, help="lmi from Nm = 8 on")
+    ap.add_argument("--baseline-timeout-small", type=float, default=BASELINE_TIMEOUT_SMALL_S, help="lmi up to Nm = 6")
     ap.add_argument("--no-timing", action="store_true", help="skip the wall-clock ns per step")
     args = ap.parse_args(argv)
     if shutil.which("valgrind") is None:
@@ -406,8 +429,9 @@ def main(argv: list[str] | None = None) -> int:
     ref = bench_reference(2000 if args.smoke else REF_STEPS, old_too=not args.smoke)
     print(f"  {ref['steps']} samples in {ref['seconds']:.2f} s", flush=True)
     print("bench: design time and memory", flush=True)
-    designs = bench_design(args.smoke, args.baseline_timeout)
-    text = render_report(steps, designs, ref, time.perf_counter() - t0, args.smoke)
+    designs = bench_design(args.smoke, args.baseline_timeout, args.baseline_timeout_small)
+    text = render_report(steps, designs, ref, time.perf_counter() - t0, args.smoke,
+                         (args.baseline_timeout_small, args.baseline_timeout))
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(text + "\n")
     print(f"bench: wrote {args.out} ({(time.perf_counter() - t0) / 60:.1f} min)")

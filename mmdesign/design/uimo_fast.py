@@ -24,8 +24,7 @@ reformulations", gives the proof):
 
 So the problem has Nm (Nm - 1) cones of size 2 n_m + n_j + 1 and Nm^2 of size at most
 2 (n_i + n_j + 1), instead of Nm^2 cones of size 2 (n + 1). It is assembled directly in
-Clarabel's standard form (the cvxpy canonicalisation of thousands of small blocks costs more
-than the solve). The answer is certified afterwards on the full blocks of (23) like every
+Clarabel's standard form, without cvxpy (about 0.2 s at Nm = 16). The answer is certified afterwards on the full blocks of (23) like every
 other synthesis (:func:`mmdesign.design.certificate.certify`).
 """
 from __future__ import annotations
