@@ -333,9 +333,10 @@ def trajectory_from_output(stdout: str, d: Design, scenario: Scenario, ftc: bool
                       meta={"backend": backend, "scenario": scenario.name, "ftc": ftc})
 
 
-def reference_ftc(d: Design) -> bool:
-    """The compensation mode that <name>_init() selects, hence the Python run to compare with."""
-    return d.spec.compensation != "off"
+def reference_ftc(d: Design) -> str:
+    """The compensation mode that <name>_init() selects ('always', 'gated' or 'off'), hence the
+    Python run to compare with."""
+    return d.spec.compensation
 
 
 def run_pil(elf: Path, d: Design, scenario: Scenario) -> Trajectory:

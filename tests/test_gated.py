@@ -95,3 +95,26 @@ def test_cusum_threshold_meets_the_false_alarm_rate_on_gaussian_noise():
     assert count <= 2 * rate * len(d)
     assert siegmund_threshold(sigma, 1e-6) > siegmund_threshold(sigma, 1e-3)
     assert alarms in (0, 1)
+
+
+@pytest.mark.parametrize("precision", ["double", "float"])
+def test_gated_detector_on_the_cortex_m4f_matches_the_reference(gated_reactor, tmp_path, precision):
+    """PIL under QEMU of the identified reactor, whose controller starts in gated mode: the
+    detector runs on the target and the trajectory matches the Python gated run."""
+    import sys
+
+    from .conftest import require_tool
+
+    require_tool("arm-none-eabi-gcc", "arm-none-eabi-size", "qemu-system-arm")
+    sys.path.insert(0, str(ROOT / "firmware"))
+    import target  # firmware/target.py
+
+    d, _ = gated_reactor
+    assert target.reference_ftc(d) == "gated"
+    sc = d.spec.scenario("noisy")
+    py = simulate(d, sc, ftc="gated")
+    assert py.detected.any()  # the detection path runs on the target
+    co = target.cross_object(d, precision, tmp_path)
+    got = target.run_pil(target.pil_elf(d, sc, co), d, sc)
+    check = target.compare_to_reference(d, sc, got, precision, py)
+    assert check.ok, check
