@@ -34,6 +34,7 @@ import casadi as ca
 import numpy as np
 
 from .errors import MmdesignError, Problem, SpecError
+from .model import activations
 from .plant import NonlinearPlant, _Reader, _MISSING
 from .yamlpos import Located
 
@@ -444,19 +445,6 @@ def _arx_initial(u: np.ndarray, y: np.ndarray, u_prev0: float, order: int, weigh
     return _theta_from_tf(b, np.concatenate([[1.0], a]), order, r)
 
 
-def _activations(nu: ca.SX, centers: ca.SX, sigma: ca.SX) -> list[ca.SX]:
-    """Eq. (3) with symbolic centers and sigma, shifted by the smallest distance as model.activations."""
-    d = [(nu - centers[i]) ** 2 / (sigma * sigma) for i in range(centers.numel())]
-    dmin = d[0]
-    for di in d[1:]:
-        dmin = ca.fmin(dmin, di)
-    w = [ca.exp(-(di - dmin)) for di in d]
-    total = w[0]
-    for wi in w[1:]:
-        total = total + wi
-    return [wi / total for wi in w]
-
-
 def _theta_from_model(A: np.ndarray, B: np.ndarray, C: np.ndarray, r: float) -> np.ndarray:
     from scipy.signal import ss2tf
 
@@ -593,7 +581,7 @@ def fit(record: Record, orders: Sequence[int], centers: Sequence[float], sigma: 
     parts = np.concatenate([[0], np.cumsum(sizes)]).astype(int)
     blocks = np.concatenate([[0], np.cumsum(orders)]).astype(int)
     mats = [_matrices(ths[parts[i]:parts[i + 1]], n, ca) for i, n in enumerate(orders)]
-    mu = _activations(up, acs[:Nm], acs[Nm])
+    mu = activations(up, acs[:Nm], acs[Nm])  # eq. (3), the model's own
     y_hat = 0
     x_next = []
     x_init = []

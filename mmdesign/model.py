@@ -76,15 +76,18 @@ def build_multimodel(spec: Spec) -> Multimodel:
                       Abar, Bbar, Tbar, Cbar)
 
 
-def activations(nu: ca.SX, centers: np.ndarray, sigma: float) -> ca.SX:
+def activations(nu: ca.SX, centers, sigma) -> ca.SX:
     """Normalized Gaussian activations mu_i(nu), eq. (3), as an SX column.
 
-    The exponents are shifted by their maximum (the smallest squared distance), so
-    the largest term is exp(0) = 1: the sum is >= 1 and never underflows or
-    overflows, whatever nu. The shift cancels in the ratio, so this is eq. (3).
+    ``centers`` and ``sigma`` are numbers (the design) or SX symbols (identification, which fits
+    them). The exponents are shifted by their maximum (the smallest squared distance), so the
+    largest term is exp(0) = 1: the sum is >= 1 and never underflows or overflows, whatever nu. The
+    shift cancels in the ratio, so this is eq. (3).
     """
-    sigma2 = float(sigma) * float(sigma)
-    d = [((nu - float(c)) * (nu - float(c))) / sigma2 for c in centers]
+    symbolic = isinstance(centers, (ca.SX, ca.MX))
+    cs = [centers[i] for i in range(centers.numel())] if symbolic else [float(c) for c in centers]
+    sigma2 = sigma * sigma if isinstance(sigma, (ca.SX, ca.MX)) else float(sigma) * float(sigma)
+    d = [((nu - c) * (nu - c)) / sigma2 for c in cs]
     dmin = d[0]
     for di in d[1:]:
         dmin = ca.fmin(dmin, di)

@@ -142,12 +142,10 @@ class _Reader:
     def keys(self, path: tuple[Any, ...], required: set[str], optional: set[str]) -> None:
         value = self.get(path)
         allowed = required | optional
-        for key in value:
-            if key not in allowed:
-                close = difflib.get_close_matches(str(key), sorted(allowed), n=1)
-                hint = f" (did you mean '{close[0]}'?)" if close else ""
-                self.fail(path + (key,), f"unknown key '{key}'{hint}", "one of " + ", ".join(sorted(allowed)),
-                          at_key=True)
+        from .spec import unknown_keys
+
+        for key, message, expected in unknown_keys(value, allowed):
+            self.fail(path + (key,), message, expected, at_key=True)
         for key in sorted(required - set(value)):
             from .spec import _dotted
 

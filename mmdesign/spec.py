@@ -296,6 +296,18 @@ def _plural(n: int, word: str, words: str | None = None) -> str:
     return f"{n} {word if n == 1 else (words or word + 's')}"
 
 
+def unknown_keys(mapping: dict, allowed: set[str]) -> list[tuple[Any, str, str]]:
+    """(key, message, expected) for every key of ``mapping`` outside ``allowed``, with the nearest
+    valid name suggested for a typo."""
+    out = []
+    for key in mapping:
+        if key not in allowed:
+            close = difflib.get_close_matches(str(key), sorted(allowed), n=1)
+            hint = f" (did you mean '{close[0]}'?)" if close else ""
+            out.append((key, f"unknown key '{key}'{hint}", "one of " + ", ".join(sorted(allowed))))
+    return out
+
+
 def _kind(value: Any) -> str:
     if value is _MISSING:
         return "missing"
@@ -370,12 +382,8 @@ class _Checker:
             return None
         required, optional = _SCHEMA[pattern]
         allowed = required | optional
-        for key in value:
-            if key not in allowed:
-                close = difflib.get_close_matches(str(key), sorted(allowed), n=1)
-                hint = f" (did you mean '{close[0]}'?)" if close else ""
-                self.fail(path + (key,), f"unknown key '{key}'{hint}", "one of " + ", ".join(sorted(allowed)),
-                          at_key=True)
+        for key, message, expected in unknown_keys(value, allowed):
+            self.fail(path + (key,), message, expected, at_key=True)
         for key in sorted(required - set(value)):
             where = _dotted(path) if path else "the top level"
             self.fail(path + (key,), f"missing key '{key}' in {where}", _REQUIRED_WHAT.get(key, f"a '{key}' key"))
@@ -755,7 +763,7 @@ def _read_observer(ck: _Checker) -> ObserverSpec | None:
     base = ("observer",)
     if ck.section(base, base) is None:
         return None
-    synthesis = _read_choice(ck, base + ("synthesis",), ("lmi", "structured"), "lmi")
+    synthesis = _read_choice(ck, base + ("synthesis",), ("lmi", "structured", "lmi_reduced"), "lmi")
     value = ck.get(base + ("decay_rate",))
     what = "a decay rate alpha in (0, 0.5), or 'max'"
     if value is _MISSING:
