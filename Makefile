@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 IDENTIFIED := specs/reactor_identified.yaml
-SPECS := $(sort $(filter-out specs/reactor_plant.yaml,$(wildcard specs/*.yaml)) $(IDENTIFIED))
+SPECS := $(sort $(wildcard specs/*.yaml) $(IDENTIFIED))
 
 .PHONY: all venv generate test bench firmware plots campaign clean
 

@@ -5,8 +5,8 @@
 # specs/reactor.yaml) so that the file is a complete spec that `mmdesign check` validates.
 # specs/reactor_identified.yaml is written from it by `make generate`, i.e.
 #   mmdesign identify specs/reactor_plant.yaml --excite --out specs/reactor_identified.yaml
-# and differs from it only in its name and its partial_models; `make generate` generates C
-# from the identified spec, not from the source.
+# and differs from it only in its name and its partial_models. `make generate` generates C from
+# both: the identified controller is the one to use; the source keeps the paper's models.
 #
 # Units: temperatures in K above the ambient T_a = 293.15 K (20 degC), heating power Q in W,
 # time in s. Validity: the contents are methanol-like and boil at 64.7 degC, theta_r = 44.5 K,

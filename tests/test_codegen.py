@@ -125,10 +125,16 @@ def test_generation_is_deterministic_and_has_no_paths_or_timestamps(designs, spe
         assert re.search(r"\b20\d\d-\d\d-\d\d\b|\d\d:\d\d:\d\d", text) is None
 
 
-@pytest.mark.parametrize("name", SHIPPED)
-def test_committed_generated_sources_are_not_stale(designs, name):
-    """The golden files: generated/<name>/ must equal a fresh render (make generate refreshes it)."""
-    fresh = render(designs[name]) | {"design.json": design_json(designs[name])}
+@pytest.mark.parametrize("spec_file", sorted(p.name for p in (ROOT / "specs").glob("*.yaml")))
+def test_committed_generated_sources_are_not_stale(spec_file):
+    """The golden files: generated/<name>/ of every spec in specs/ must equal a fresh render
+    (make generate refreshes them)."""
+    from mmdesign.design import design
+    from mmdesign.spec import load_spec
+
+    d = design(load_spec(ROOT / "specs" / spec_file))
+    name = d.spec.name
+    fresh = render(d) | {"design.json": design_json(d)}
     folder = ROOT / "generated" / name
     for fname, text in fresh.items():
         assert (folder / fname).read_text() == text, f"generated/{name}/{fname} is stale: run make generate"
