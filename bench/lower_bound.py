@@ -2,7 +2,8 @@
 
 What any implementation of the sample must compute, counting one operation per multiply-add
 (an FMA: a*b + c), per lone add, subtract or multiply, and per division; comparisons (argmin,
-fmin, saturation) and the anti-windup branch are not counted. mu(nu_{k-1}) = mu(u(k-1)) was
+fmin, saturation), the anti-windup branch and the fault detector of the gated compensation mode
+(a few scalar operations) are not counted. mu(nu_{k-1}) = mu(u(k-1)) was
 computed at the previous sample as mu(u(k)), so a sample needs only Nm exponentials.
 
 Per partial model m:

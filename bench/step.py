@@ -127,17 +127,21 @@ static casadi_real **res, *w;
 static casadi_int *iw;
 static void reset(void)
 {{
-    casadi_int n_arg, n_res, n_iw, n_w;
+    casadi_int n_arg, n_res, n_iw, n_w, k, n_out = controller_step_n_out();
     int i;
     controller_step_work(&n_arg, &n_res, &n_iw, &n_w);
     arg = calloc((size_t)n_arg + 4, sizeof *arg);
-    res = calloc((size_t)n_res + 8, sizeof *res);
+    res = calloc((size_t)n_res + (size_t)n_out + 8, sizeof *res);
     iw = calloc((size_t)n_iw + 1, sizeof *iw);
     w = calloc((size_t)n_w + 1, sizeof *w);
     for (i = 0; i < {NS}; ++i) {{ s_a[i] = S0[i]; }}
     s_cur = s_a; s_nxt = s_b;
     arg[1] = &y_in; arg[2] = &r_in; arg[3] = &ftc_in;
     res[1] = &u; res[2] = &fhat; res[3] = &act; res[4] = &stat; res[5] = xhat; res[6] = ui; res[7] = J;
+    for (k = 8; k < n_out; ++k) {{  /* any further output gets a buffer too: the peer computes all */
+        const casadi_int *sp = controller_step_sparsity_out(k);
+        res[k] = calloc((size_t)sp[2 + sp[1]] + 1, sizeof(double));
+    }}
 }}
 static void step(double y, double r)
 {{
@@ -226,6 +230,10 @@ def build_peer(d: Design, folder: Path) -> StepProgram:
 
     folder.mkdir(parents=True, exist_ok=True)
     f = controller_step(d)
+    expected = ["s_next", "u", "f_hat", "active", "status", "xhat", "u_i", "J"]
+    if f.name_in() != ["s", "y_meas", "y_ref", "ftc"] or f.name_out()[:len(expected)] != expected:
+        raise RuntimeError(f"controller_step changed its signature: {f.name_in()} -> {f.name_out()}; "
+                           "update the peer driver in bench/step.py")
     cwd = os.getcwd()
     try:  # CodeGenerator writes into the current folder
         os.chdir(folder)
