@@ -27,6 +27,7 @@ import numpy as np
 
 from .errors import Problem, SpecError
 from .expr import ALLOWED_FUNCTIONS, ExprError, parse_expression
+from .spec import _Checker, _dotted, _is_number, _kind, _MISSING, _oneline, _to_float, unknown_keys
 from .yamlpos import Located, YamlSyntaxError, load_located
 
 INTEGRATORS = ("cvodes", "rk")
@@ -83,30 +84,22 @@ class NonlinearPlantSpec:
 # --------------------------------------------------------------------------- reading
 
 
-class _Reader:
-    """Reads the ``plant:`` mapping of a located YAML document into problems and values."""
+class _Reader(_Checker):
+    """Reads the ``plant:`` mapping of a located YAML document into problems and values
+    (the spec's checker, with problems that can point inside an expression)."""
 
     def __init__(self, doc: Located, text: str = "") -> None:
-        self.doc = doc
+        super().__init__(doc)
         self.lines = text.splitlines()
-        self.problems: list[Problem] = []
 
     # -- positions and problems
     def fail(self, path: tuple[Any, ...], message: str, expected: str, *, at_key: bool = False,
              where: tuple[int, int] | None = None) -> None:
-        from .spec import _dotted, _oneline
-
-        line, col = where or (self.doc.key_at(path) if at_key else self.doc.at(path))
+        if where is None:
+            super().fail(path, message, expected, at_key=at_key)
+            return
+        line, col = where
         self.problems.append(Problem(_dotted(path), _oneline(message), _oneline(expected), line, col))
-
-    def get(self, path: tuple[Any, ...]) -> Any:
-        node = self.doc.data
-        for key in path:
-            if isinstance(node, dict) and key in node:
-                node = node[key]
-            else:
-                return _MISSING
-        return node
 
     def expr_position(self, path: tuple[Any, ...], text: str, col: int) -> tuple[int, int]:
         """YAML line and column of character ``col`` of the expression at ``path``.
@@ -127,8 +120,6 @@ class _Reader:
 
     # -- values
     def mapping(self, path: tuple[Any, ...], what: str, *, empty_ok: bool = False) -> dict | None:
-        from .spec import _kind
-
         value = self.get(path)
         if value is _MISSING:
             return None
@@ -142,18 +133,12 @@ class _Reader:
     def keys(self, path: tuple[Any, ...], required: set[str], optional: set[str]) -> None:
         value = self.get(path)
         allowed = required | optional
-        from .spec import unknown_keys
-
         for key, message, expected in unknown_keys(value, allowed):
             self.fail(path + (key,), message, expected, at_key=True)
         for key in sorted(required - set(value)):
-            from .spec import _dotted
-
             self.fail(path + (key,), f"missing key '{key}' in {_dotted(path)}", _REQUIRED_WHAT.get(key, key))
 
     def number(self, path: tuple[Any, ...], what: str, low: float | None = None, low_open: bool = False) -> float | None:
-        from .spec import _is_number, _kind, _to_float
-
         value = self.get(path)
         if value is _MISSING:
             return None
@@ -184,8 +169,6 @@ class _Reader:
 
     def expression(self, path: tuple[Any, ...], names: dict[str, ca.SX], what: str) -> tuple[str, ca.SX] | None:
         """Parse the expression at ``path``: a number or a string. A problem is located at its column."""
-        from .spec import _is_number, _kind, _to_float
-
         value = self.get(path)
         if value is _MISSING:
             return None
@@ -209,8 +192,6 @@ class _Reader:
             return None
 
 
-_MISSING = object()
-
 
 def read_plant(doc: Located, text: str = "", base: tuple[str, ...] = ("plant",)) -> tuple[NonlinearPlantSpec | None, list[Problem]]:
     """Validate the ``plant:`` mapping of ``doc``; returns (spec or None, located problems).
@@ -232,8 +213,6 @@ def _read(r: _Reader, base: tuple[str, ...]) -> NonlinearPlantSpec | None:
         if isinstance(d["description"], str):
             description = d["description"]
         else:
-            from .spec import _kind
-
             r.fail(base + ("description",), f"is {_kind(d['description'])}", "a one-line description (a string)")
     taken: dict[str, str] = {}
     names: dict[str, ca.SX] = {}
@@ -285,8 +264,6 @@ def _read(r: _Reader, base: tuple[str, ...]) -> NonlinearPlantSpec | None:
             u_name = uv
             names[uv] = ca.SX.sym(uv)
         elif not isinstance(uv, str):
-            from .spec import _kind
-
             r.fail(base + ("input",), f"is {_kind(uv)}", _REQUIRED_WHAT["input"])
 
     if sd is None or u_name is None:  # the expressions below use them: reported once, above
@@ -368,8 +345,6 @@ def _read_integrator(r: _Reader, p: tuple[str, ...]) -> IntegratorSpec | None:
         return None
     method = d.get("method", "cvodes")
     if method not in INTEGRATORS:
-        from .spec import _kind
-
         r.fail(p + ("method",), f"is {_kind(method)}", " or ".join(f"'{m}'" for m in INTEGRATORS))
         return None
     r.keys(p, set(), {"method", "abstol", "reltol"} if method == "cvodes" else {"method", "steps"})
@@ -378,8 +353,6 @@ def _read_integrator(r: _Reader, p: tuple[str, ...]) -> IntegratorSpec | None:
         if steps is _MISSING:
             steps = DEFAULT_RK_STEPS
         elif isinstance(steps, bool) or not isinstance(steps, int) or not 1 <= steps <= MAX_RK_STEPS:
-            from .spec import _kind
-
             r.fail(p + ("steps",), f"is {_kind(steps)}", f"an integer number of RK4 steps per sample in [1, {MAX_RK_STEPS}]")
             return None
         return IntegratorSpec("rk", steps=int(steps))
