@@ -83,7 +83,7 @@ def test_design_runs_in_a_subprocess_with_its_peak_memory():
     r = run_design("synth2", "lmi_reduced", timeout_s=120)
     assert r.status == "ok", r
     assert r.peak_mb and r.peak_mb > 10 and r.info["X_block_diagonal"]
-    t = run_design("synth2", "lmi", timeout_s=0.01)
+    t = run_design("synth2", "lmi", timeout_s=0.0)  # ended at the first poll, before the imports finish
     assert t.status == "timeout" and t.time_text().startswith(">")
 
 
