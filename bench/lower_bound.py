@@ -31,19 +31,10 @@ import numpy as np
 from mmdesign.codegen import operation_count
 from mmdesign.design import Design
 
-PER_MODEL_FIXED = 1 + 2 + 5 + 6  # k_e e, blends, activation, criterion
-PER_SAMPLE_FIXED = 12
-
-
 def structural_count(d: Design) -> dict[str, int]:
-    """Multiply-adds on structural nonzeros and exponentials of one sample (see the module docstring)."""
-    madd = 0
-    Kbar = d.observer.Kbar
-    for m, g, blk in zip(d.spec.partial_models, d.bank, d.mm.blocks):
-        madd += int(np.count_nonzero(m.A)) + int(np.count_nonzero(m.B)) + 2 * int(np.count_nonzero(m.C))
-        madd += int(np.count_nonzero(g.k_x)) + int(np.count_nonzero(Kbar[blk])) + PER_MODEL_FIXED
-    madd += PER_SAMPLE_FIXED + int(Kbar[-1] != 0.0)
-    return {"madd": madd, "exp": d.mm.Nm}
+    """Multiply-adds on structural nonzeros and exponentials of one sample: the count that
+    :func:`mmdesign.codegen.operation_count` implements (one piece of code for both)."""
+    return dict(operation_count(d))
 
 
 def shipped_count(d: Design) -> dict[str, int]:

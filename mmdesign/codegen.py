@@ -51,14 +51,28 @@ def environment(precision: str = "double") -> jinja2.Environment:
     return env
 
 
+PER_MODEL_FIXED = 1 + 2 + 5 + 6  # k_e e, the two blends, one activation, one criterion (50)-(51)
+PER_SAMPLE_FIXED = 12  # x-hat_f, y~, delta_e, e, y~ - y_c, blend starts, y - y-hat, E_f y_next, law, 1/sum
+
+
 def operation_count(d: Design) -> dict[str, int]:
-    """Structural work of one sample: multiply-adds on nonzeros and exponentials."""
+    """Arithmetic of one sample on structural nonzeros, and its exponentials.
+
+    One operation per multiply-add, lone add, subtract, multiply or division; comparisons are not
+    counted. Per partial model m: A_m x-hat_m + B_m u (nnz A_m + nnz B_m), C_m x-hat_m and C_m w_m
+    (2 nnz C_m), the law (nnz k_xm + 1), the two blends (2), the K-bar correction (nnz K-bar_m),
+    the activation (5) and the criterion (6); once per sample, 12 scalar operations and the fault
+    row of K-bar. mu(u(k-1)) is kept from the previous sample, so a sample evaluates Nm
+    exponentials. This is the structural lower bound that docs/benchmarks.md compares the
+    generated step against.
+    """
     madd = 0
-    for m, g in zip(d.spec.partial_models, d.bank):
-        nnz_A, nnz_C = int(np.count_nonzero(m.A)), int(np.count_nonzero(m.C))
-        madd += nnz_A + m.n + 2 * nnz_C + int(np.count_nonzero(g.k_x)) + 1  # A x + B u, C x, C w, k_x x + k_e e
-    madd += 2 * d.mm.Nm + (d.mm.n + 1)  # output blends and the K-bar correction
-    return {"madd": madd, "exp": 2 * d.mm.Nm}
+    Kbar = d.observer.Kbar
+    for m, g, blk in zip(d.spec.partial_models, d.bank, d.mm.blocks):
+        madd += int(np.count_nonzero(m.A)) + int(np.count_nonzero(m.B)) + 2 * int(np.count_nonzero(m.C))
+        madd += int(np.count_nonzero(g.k_x)) + int(np.count_nonzero(Kbar[blk])) + PER_MODEL_FIXED
+    madd += PER_SAMPLE_FIXED + int(Kbar[-1] != 0.0)
+    return {"madd": madd, "exp": d.mm.Nm}
 
 
 def context(d: Design, precision: str | None = None) -> dict:

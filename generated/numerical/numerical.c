@@ -5,7 +5,8 @@
  *
  * One call of numerical_step() is one sample k. Equation numbers are those of the
  * paper (docs/method.md maps each one to the Python reference in mmdesign/reference.py).
- * Cost per sample: 43 multiply-adds on structural nonzeros, 4 exponentials.
+ * Cost per sample: 77 multiply-adds and other arithmetic operations on structural
+ * nonzeros, 2 exponentials (mmdesign.codegen.operation_count).
  */
 #include "numerical.h"
 
@@ -64,24 +65,21 @@ static void numerical_activations(numerical_real_t nu, numerical_real_t mu[2])
     numerical_real_t d[2];
     numerical_real_t dmin;
     numerical_real_t total;
-    unsigned int i;
+    numerical_real_t t;
 
-    for (i = 0u; i < NUMERICAL_NM; ++i) {
-        const numerical_real_t t = nu - NUMERICAL_CENTER[i];
-        d[i] = (t * t) / NUMERICAL_SIGMA2;
-    }
+    t = nu - NUMERICAL_CENTER[0];
+    d[0] = (t * t) / NUMERICAL_SIGMA2;
+    t = nu - NUMERICAL_CENTER[1];
+    d[1] = (t * t) / NUMERICAL_SIGMA2;
     dmin = d[0];
-    for (i = 1u; i < NUMERICAL_NM; ++i) {
-        dmin = fmin(dmin, d[i]);
-    }
+    dmin = fmin(dmin, d[1]);
     total = NUMERICAL_ZERO;
-    for (i = 0u; i < NUMERICAL_NM; ++i) {
-        mu[i] = exp(-(d[i] - dmin));
-        total = total + mu[i];
-    }
-    for (i = 0u; i < NUMERICAL_NM; ++i) {
-        mu[i] = mu[i] / total;
-    }
+    mu[0] = exp(-(d[0] - dmin));
+    total = total + mu[0];
+    mu[1] = exp(-(d[1] - dmin));
+    total = total + mu[1];
+    mu[0] = mu[0] / total;
+    mu[1] = mu[1] / total;
 }
 
 /* Per partial model i, at sample k: c[i] = C_i x-hat_i(k), w = A-bar x-hat(k) + B-bar u(k)
@@ -128,6 +126,7 @@ void numerical_init(numerical_state_t *s)
     }
     s->e = NUMERICAL_ZERO;
     s->u_prev = NUMERICAL_U_INITIAL;
+    numerical_activations(NUMERICAL_U_INITIAL, s->mu_prev);
     s->f_hat_prev = NUMERICAL_ZERO;
     s->active_prev = 0;
     s->since_switch = NUMERICAL_DWELL;
@@ -158,11 +157,10 @@ void numerical_set_compensation(numerical_state_t *s, int mode)
  * sample k to *out and advances *s to sample k+1. Steps 1-7 below follow docs/method.md. */
 void numerical_step(numerical_state_t *s, numerical_real_t y_meas, numerical_real_t y_ref, numerical_out_t *out)
 {
-    numerical_real_t xhat[6];
+    numerical_real_t *const xhat = out->xhat;  /* x-hat(k) is computed in place in the output */
     numerical_real_t w[6];
     numerical_real_t c[2];
     numerical_real_t cw[2];
-    numerical_real_t mu_prev[2];
     numerical_real_t mu_now[2];
     numerical_real_t y_tilde;
     numerical_real_t correction;
@@ -176,6 +174,8 @@ void numerical_step(numerical_state_t *s, numerical_real_t y_meas, numerical_rea
     numerical_real_t best;
     numerical_real_t y_now;
     numerical_real_t y_next;
+    numerical_real_t innovation;
+    numerical_real_t ep;
     int windup;
     int candidate;
     int active;
@@ -189,9 +189,12 @@ void numerical_step(numerical_state_t *s, numerical_real_t y_meas, numerical_rea
         out->active = s->active_prev;
         out->status = NUMERICAL_STATUS_INPUT_INVALID;
         out->detected = s->detected;
-        for (i = 0u; i < NUMERICAL_NX; ++i) {
-            out->xhat[i] = s->z[i];
-        }
+        out->xhat[0] = s->z[0];
+        out->xhat[1] = s->z[1];
+        out->xhat[2] = s->z[2];
+        out->xhat[3] = s->z[3];
+        out->xhat[4] = s->z[4];
+        out->xhat[5] = s->z[5];
         for (i = 0u; i < NUMERICAL_NM; ++i) {
             out->u_i[i] = NUMERICAL_ZERO;
             out->J[i] = s->J[i];
@@ -200,9 +203,11 @@ void numerical_step(numerical_state_t *s, numerical_real_t y_meas, numerical_rea
     }
 
     /* 1. x-hat(k) = z(k) - E-bar y(k), eq. (14): only the fault entry of E-bar is nonzero. */
-    for (i = 0u; i < NUMERICAL_N; ++i) {
-        xhat[i] = s->z[i];
-    }
+    xhat[0] = s->z[0];
+    xhat[1] = s->z[1];
+    xhat[2] = s->z[2];
+    xhat[3] = s->z[3];
+    xhat[4] = s->z[4];
     xhat[5] = s->z[5] - (NUMERICAL_E_F * y_meas);
 
     /* 2. The regulated output, eqs. (47)-(49): y(k) - F f-hat(k) with compensation, y(k) without,
@@ -260,30 +265,38 @@ void numerical_step(numerical_state_t *s, numerical_real_t y_meas, numerical_rea
 
     /* 6. Criteria, eqs. (50)-(51): e_pi(k) = y~(k) - y-hat_ci(k), where y-hat_ci(k) is the
      * reference for which law i would have given the applied u(k). */
-    for (i = 0u; i < NUMERICAL_NM; ++i) {
-        const numerical_real_t ep = (((u - out->u_i[i]) / NUMERICAL_KET[i]) + y_tilde) - y_ref;
-        s->S[i] = (NUMERICAL_DECAY * s->S[i]) + (ep * ep);
-        s->J[i] = (NUMERICAL_ZETA * (ep * ep)) + (NUMERICAL_BETA * s->S[i]);
-        out->J[i] = s->J[i];
-    }
+    ep = (((u - out->u_i[0]) / NUMERICAL_KET[0]) + y_tilde) - y_ref;
+    s->S[0] = (NUMERICAL_DECAY * s->S[0]) + (ep * ep);
+    s->J[0] = (NUMERICAL_ZETA * (ep * ep)) + (NUMERICAL_BETA * s->S[0]);
+    out->J[0] = s->J[0];
+    ep = (((u - out->u_i[1]) / NUMERICAL_KET[1]) + y_tilde) - y_ref;
+    s->S[1] = (NUMERICAL_DECAY * s->S[1]) + (ep * ep);
+    s->J[1] = (NUMERICAL_ZETA * (ep * ep)) + (NUMERICAL_BETA * s->S[1]);
+    out->J[1] = s->J[1];
 
     /* 7. Observer update, eqs. (14), (25), in the equivalent form
      *    z(k+1) = P(k+1) (A-bar x-hat(k) + B-bar u(k)) + K-bar (y(k) - C-bar(k) x-hat(k)),
-     *    with P(k+1) = I + E-bar C-bar(k+1) (rank one), C-bar(k) from mu(u(k-1)) and
-     *    C-bar(k+1) from mu(u(k)), eqs. (10), (17), (28). */
-    numerical_activations(s->u_prev, mu_prev);
+     *    with P(k+1) = I + E-bar C-bar(k+1) (rank one), C-bar(k) from mu(u(k-1)) (kept from the
+     *    last sample) and C-bar(k+1) from mu(u(k)), eqs. (10), (17), (28). Zero entries of K-bar
+     *    are skipped. */
     numerical_activations(u, mu_now);
     numerical_blocks(xhat, u, w, c, cw);
     y_now = NUMERICAL_F * xhat[5];
     y_next = NUMERICAL_F * w[5];
-    for (i = 0u; i < NUMERICAL_NM; ++i) {
-        y_now = y_now + (mu_prev[i] * c[i]);
-        y_next = y_next + (mu_now[i] * cw[i]);
-    }
+    y_now = y_now + (s->mu_prev[0] * c[0]);
+    y_next = y_next + (mu_now[0] * cw[0]);
+    y_now = y_now + (s->mu_prev[1] * c[1]);
+    y_next = y_next + (mu_now[1] * cw[1]);
     w[5] = w[5] + (NUMERICAL_E_F * y_next);
-    for (i = 0u; i < NUMERICAL_NX; ++i) {
-        s->z[i] = w[i] + (NUMERICAL_KBAR[i] * (y_meas - y_now));
-    }
+    innovation = y_meas - y_now;
+    s->z[0] = w[0] + (NUMERICAL_KBAR[0] * innovation);
+    s->z[1] = w[1] + (NUMERICAL_KBAR[1] * innovation);
+    s->z[2] = w[2] + (NUMERICAL_KBAR[2] * innovation);
+    s->z[3] = w[3] + (NUMERICAL_KBAR[3] * innovation);
+    s->z[4] = w[4] + (NUMERICAL_KBAR[4] * innovation);
+    s->z[5] = w[5] + (NUMERICAL_KBAR[5] * innovation);
+    s->mu_prev[0] = mu_now[0];
+    s->mu_prev[1] = mu_now[1];
 
     s->u_prev = u;
     s->f_hat_prev = xhat[5];
@@ -295,9 +308,6 @@ void numerical_step(numerical_state_t *s, numerical_real_t y_meas, numerical_rea
     out->status = ((u_unsat > NUMERICAL_U_MAX) || (u_unsat < NUMERICAL_U_MIN)) ? NUMERICAL_STATUS_SATURATED : 0u;
     if (windup != 0) {
         out->status = out->status | NUMERICAL_STATUS_INTEGRATOR_HELD;
-    }
-    for (i = 0u; i < NUMERICAL_NX; ++i) {
-        out->xhat[i] = xhat[i];
     }
     out->detected = s->detected;
 }

@@ -43,6 +43,7 @@ typedef struct {
     reactor_real_t f_hat_prev;         /* fault estimate of the last valid sample */
     reactor_real_t S[REACTOR_NM];   /* discounted sums of e_pi^2 up to k-1, eq. (50) */
     reactor_real_t J[REACTOR_NM];   /* criteria J_i(k-1), eq. (50) */
+    reactor_real_t mu_prev[REACTOR_NM];  /* activations mu(u(k-1)), eq. (3), kept from sample k-1 */
     int active_prev;                       /* controller applied at k-1 */
     unsigned int since_switch;             /* samples it has been applied, saturated at the dwell time */
     int compensation;                      /* REACTOR_COMPENSATION_OFF, _ALWAYS or _GATED */

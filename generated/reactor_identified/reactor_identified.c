@@ -5,7 +5,8 @@
  *
  * One call of reactor_identified_step() is one sample k. Equation numbers are those of the
  * paper (docs/method.md maps each one to the Python reference in mmdesign/reference.py).
- * Cost per sample: 38 multiply-adds on structural nonzeros, 6 exponentials.
+ * Cost per sample: 83 multiply-adds and other arithmetic operations on structural
+ * nonzeros, 3 exponentials (mmdesign.codegen.operation_count).
  */
 #include "reactor_identified.h"
 
@@ -77,24 +78,27 @@ static void reactor_identified_activations(reactor_identified_real_t nu, reactor
     reactor_identified_real_t d[3];
     reactor_identified_real_t dmin;
     reactor_identified_real_t total;
-    unsigned int i;
+    reactor_identified_real_t t;
 
-    for (i = 0u; i < REACTOR_IDENTIFIED_NM; ++i) {
-        const reactor_identified_real_t t = nu - REACTOR_IDENTIFIED_CENTER[i];
-        d[i] = (t * t) / REACTOR_IDENTIFIED_SIGMA2;
-    }
+    t = nu - REACTOR_IDENTIFIED_CENTER[0];
+    d[0] = (t * t) / REACTOR_IDENTIFIED_SIGMA2;
+    t = nu - REACTOR_IDENTIFIED_CENTER[1];
+    d[1] = (t * t) / REACTOR_IDENTIFIED_SIGMA2;
+    t = nu - REACTOR_IDENTIFIED_CENTER[2];
+    d[2] = (t * t) / REACTOR_IDENTIFIED_SIGMA2;
     dmin = d[0];
-    for (i = 1u; i < REACTOR_IDENTIFIED_NM; ++i) {
-        dmin = fmin(dmin, d[i]);
-    }
+    dmin = fmin(dmin, d[1]);
+    dmin = fmin(dmin, d[2]);
     total = REACTOR_IDENTIFIED_ZERO;
-    for (i = 0u; i < REACTOR_IDENTIFIED_NM; ++i) {
-        mu[i] = exp(-(d[i] - dmin));
-        total = total + mu[i];
-    }
-    for (i = 0u; i < REACTOR_IDENTIFIED_NM; ++i) {
-        mu[i] = mu[i] / total;
-    }
+    mu[0] = exp(-(d[0] - dmin));
+    total = total + mu[0];
+    mu[1] = exp(-(d[1] - dmin));
+    total = total + mu[1];
+    mu[2] = exp(-(d[2] - dmin));
+    total = total + mu[2];
+    mu[0] = mu[0] / total;
+    mu[1] = mu[1] / total;
+    mu[2] = mu[2] / total;
 }
 
 /* Per partial model i, at sample k: c[i] = C_i x-hat_i(k), w = A-bar x-hat(k) + B-bar u(k)
@@ -208,6 +212,7 @@ void reactor_identified_init(reactor_identified_state_t *s)
     }
     s->e = REACTOR_IDENTIFIED_ZERO;
     s->u_prev = REACTOR_IDENTIFIED_U_INITIAL;
+    reactor_identified_activations(REACTOR_IDENTIFIED_U_INITIAL, s->mu_prev);
     s->f_hat_prev = REACTOR_IDENTIFIED_ZERO;
     s->active_prev = 0;
     s->since_switch = REACTOR_IDENTIFIED_DWELL;
@@ -238,11 +243,10 @@ void reactor_identified_set_compensation(reactor_identified_state_t *s, int mode
  * sample k to *out and advances *s to sample k+1. Steps 1-7 below follow docs/method.md. */
 void reactor_identified_step(reactor_identified_state_t *s, reactor_identified_real_t y_meas, reactor_identified_real_t y_ref, reactor_identified_out_t *out)
 {
-    reactor_identified_real_t xhat[6];
+    reactor_identified_real_t *const xhat = out->xhat;  /* x-hat(k) is computed in place in the output */
     reactor_identified_real_t w[6];
     reactor_identified_real_t c[3];
     reactor_identified_real_t cw[3];
-    reactor_identified_real_t mu_prev[3];
     reactor_identified_real_t mu_now[3];
     reactor_identified_real_t y_tilde;
     reactor_identified_real_t correction;
@@ -256,6 +260,8 @@ void reactor_identified_step(reactor_identified_state_t *s, reactor_identified_r
     reactor_identified_real_t best;
     reactor_identified_real_t y_now;
     reactor_identified_real_t y_next;
+    reactor_identified_real_t innovation;
+    reactor_identified_real_t ep;
     int windup;
     int candidate;
     int active;
@@ -269,9 +275,12 @@ void reactor_identified_step(reactor_identified_state_t *s, reactor_identified_r
         out->active = s->active_prev;
         out->status = REACTOR_IDENTIFIED_STATUS_INPUT_INVALID;
         out->detected = s->detected;
-        for (i = 0u; i < REACTOR_IDENTIFIED_NX; ++i) {
-            out->xhat[i] = s->z[i];
-        }
+        out->xhat[0] = s->z[0];
+        out->xhat[1] = s->z[1];
+        out->xhat[2] = s->z[2];
+        out->xhat[3] = s->z[3];
+        out->xhat[4] = s->z[4];
+        out->xhat[5] = s->z[5];
         for (i = 0u; i < REACTOR_IDENTIFIED_NM; ++i) {
             out->u_i[i] = REACTOR_IDENTIFIED_ZERO;
             out->J[i] = s->J[i];
@@ -280,9 +289,11 @@ void reactor_identified_step(reactor_identified_state_t *s, reactor_identified_r
     }
 
     /* 1. x-hat(k) = z(k) - E-bar y(k), eq. (14): only the fault entry of E-bar is nonzero. */
-    for (i = 0u; i < REACTOR_IDENTIFIED_N; ++i) {
-        xhat[i] = s->z[i];
-    }
+    xhat[0] = s->z[0];
+    xhat[1] = s->z[1];
+    xhat[2] = s->z[2];
+    xhat[3] = s->z[3];
+    xhat[4] = s->z[4];
     xhat[5] = s->z[5] - (REACTOR_IDENTIFIED_E_F * y_meas);
 
     /* 2. The regulated output, eqs. (47)-(49): y(k) - F f-hat(k) with compensation, y(k) without,
@@ -340,30 +351,45 @@ void reactor_identified_step(reactor_identified_state_t *s, reactor_identified_r
 
     /* 6. Criteria, eqs. (50)-(51): e_pi(k) = y~(k) - y-hat_ci(k), where y-hat_ci(k) is the
      * reference for which law i would have given the applied u(k). */
-    for (i = 0u; i < REACTOR_IDENTIFIED_NM; ++i) {
-        const reactor_identified_real_t ep = (((u - out->u_i[i]) / REACTOR_IDENTIFIED_KET[i]) + y_tilde) - y_ref;
-        s->S[i] = (REACTOR_IDENTIFIED_DECAY * s->S[i]) + (ep * ep);
-        s->J[i] = (REACTOR_IDENTIFIED_ZETA * (ep * ep)) + (REACTOR_IDENTIFIED_BETA * s->S[i]);
-        out->J[i] = s->J[i];
-    }
+    ep = (((u - out->u_i[0]) / REACTOR_IDENTIFIED_KET[0]) + y_tilde) - y_ref;
+    s->S[0] = (REACTOR_IDENTIFIED_DECAY * s->S[0]) + (ep * ep);
+    s->J[0] = (REACTOR_IDENTIFIED_ZETA * (ep * ep)) + (REACTOR_IDENTIFIED_BETA * s->S[0]);
+    out->J[0] = s->J[0];
+    ep = (((u - out->u_i[1]) / REACTOR_IDENTIFIED_KET[1]) + y_tilde) - y_ref;
+    s->S[1] = (REACTOR_IDENTIFIED_DECAY * s->S[1]) + (ep * ep);
+    s->J[1] = (REACTOR_IDENTIFIED_ZETA * (ep * ep)) + (REACTOR_IDENTIFIED_BETA * s->S[1]);
+    out->J[1] = s->J[1];
+    ep = (((u - out->u_i[2]) / REACTOR_IDENTIFIED_KET[2]) + y_tilde) - y_ref;
+    s->S[2] = (REACTOR_IDENTIFIED_DECAY * s->S[2]) + (ep * ep);
+    s->J[2] = (REACTOR_IDENTIFIED_ZETA * (ep * ep)) + (REACTOR_IDENTIFIED_BETA * s->S[2]);
+    out->J[2] = s->J[2];
 
     /* 7. Observer update, eqs. (14), (25), in the equivalent form
      *    z(k+1) = P(k+1) (A-bar x-hat(k) + B-bar u(k)) + K-bar (y(k) - C-bar(k) x-hat(k)),
-     *    with P(k+1) = I + E-bar C-bar(k+1) (rank one), C-bar(k) from mu(u(k-1)) and
-     *    C-bar(k+1) from mu(u(k)), eqs. (10), (17), (28). */
-    reactor_identified_activations(s->u_prev, mu_prev);
+     *    with P(k+1) = I + E-bar C-bar(k+1) (rank one), C-bar(k) from mu(u(k-1)) (kept from the
+     *    last sample) and C-bar(k+1) from mu(u(k)), eqs. (10), (17), (28). Zero entries of K-bar
+     *    are skipped. */
     reactor_identified_activations(u, mu_now);
     reactor_identified_blocks(xhat, u, w, c, cw);
     y_now = REACTOR_IDENTIFIED_F * xhat[5];
     y_next = REACTOR_IDENTIFIED_F * w[5];
-    for (i = 0u; i < REACTOR_IDENTIFIED_NM; ++i) {
-        y_now = y_now + (mu_prev[i] * c[i]);
-        y_next = y_next + (mu_now[i] * cw[i]);
-    }
+    y_now = y_now + (s->mu_prev[0] * c[0]);
+    y_next = y_next + (mu_now[0] * cw[0]);
+    y_now = y_now + (s->mu_prev[1] * c[1]);
+    y_next = y_next + (mu_now[1] * cw[1]);
+    y_now = y_now + (s->mu_prev[2] * c[2]);
+    y_next = y_next + (mu_now[2] * cw[2]);
     w[5] = w[5] + (REACTOR_IDENTIFIED_E_F * y_next);
-    for (i = 0u; i < REACTOR_IDENTIFIED_NX; ++i) {
-        s->z[i] = w[i] + (REACTOR_IDENTIFIED_KBAR[i] * (y_meas - y_now));
-    }
+    innovation = y_meas - y_now;
+    s->z[0] = w[0] + (REACTOR_IDENTIFIED_KBAR[0] * innovation);
+    s->z[1] = w[1] + (REACTOR_IDENTIFIED_KBAR[1] * innovation);
+    s->z[2] = w[2] + (REACTOR_IDENTIFIED_KBAR[2] * innovation);
+    s->z[3] = w[3] + (REACTOR_IDENTIFIED_KBAR[3] * innovation);
+    s->z[4] = w[4] + (REACTOR_IDENTIFIED_KBAR[4] * innovation);
+    s->z[5] = w[5] + (REACTOR_IDENTIFIED_KBAR[5] * innovation);
+    s->mu_prev[0] = mu_now[0];
+    s->mu_prev[1] = mu_now[1];
+    s->mu_prev[2] = mu_now[2];
 
     s->u_prev = u;
     s->f_hat_prev = xhat[5];
@@ -375,9 +401,6 @@ void reactor_identified_step(reactor_identified_state_t *s, reactor_identified_r
     out->status = ((u_unsat > REACTOR_IDENTIFIED_U_MAX) || (u_unsat < REACTOR_IDENTIFIED_U_MIN)) ? REACTOR_IDENTIFIED_STATUS_SATURATED : 0u;
     if (windup != 0) {
         out->status = out->status | REACTOR_IDENTIFIED_STATUS_INTEGRATOR_HELD;
-    }
-    for (i = 0u; i < REACTOR_IDENTIFIED_NX; ++i) {
-        out->xhat[i] = xhat[i];
     }
     out->detected = s->detected;
 }
