@@ -67,7 +67,6 @@ class StepResult:
     bound: float
     match: step.Match
     synthesis: str
-    mu_cached: float | None = None  # experiment: ours with mu(u(k)) kept for the next sample
 
     @property
     def lb_ratio(self) -> float:
@@ -106,17 +105,11 @@ def bench_step(spec, work: Path, timing: bool = True) -> StepResult:
     cp = step.callgrind(peer, inputs, K)
     count = lower_bound.structural_count(d)
     bound = lower_bound.instruction_bound(count, co["exp_instructions"])
-    mu_cached = None
-    exp_prog = step.build_ours_mu_cached(d, folder / "ours_mu_cached")
-    if exp_prog is not None:
-        same = step.compare_outputs(step.dump(ours, inputs, d), step.dump(exp_prog, inputs, d), d)
-        if same.ok:
-            mu_cached = step.callgrind(exp_prog, inputs, K)["instructions"]
     ours_ns = step.ns_per_step(ours, inputs, K) if timing else None
     peer_ns = step.ns_per_step(peer, inputs, K) if timing else None
     return StepResult(spec.name, d.mm.Nm, d.mm.n, K, co["instructions"], cp["instructions"], ours_ns, peer_ns,
                       co["exp_instructions"], co["exp_calls"], cp["exp_calls"], count,
-                      lower_bound.shipped_count(d), bound, match, d.observer.synthesis, mu_cached)
+                      lower_bound.shipped_count(d), bound, match, d.observer.synthesis)
 
 
 def growth(results: list[StepResult], attr: str) -> tuple[float, float]:
@@ -292,18 +285,6 @@ def render_report(steps: list[StepResult], designs, ref: dict, seconds: float, s
                  + " (specs in table order); the bound needs Nm, since mu(u(k-1)) was computed at the "
                    "previous sample as mu(u(k)).")
         L.append("")
-        if any(r.mu_cached is not None for r in steps):
-            L.append("Experiment (not the shipped template): the same rendered C with mu(u(k)) kept for the next "
-                     "sample instead of evaluating mu(u(k-1)) again (`bench/step.py`, `build_ours_mu_cached`; "
-                     "outputs checked equal to ours):")
-            L.append("")
-            L.append("| spec | ours | mu kept | ours / bound | mu kept / bound |")
-            L.append("|---|---|---|---|---|")
-            for r in steps:
-                if r.mu_cached is not None:
-                    L.append(f"| {r.spec} | {r.ours:.0f} | {r.mu_cached:.0f} | {r.lb_ratio:.2f} | "
-                             f"{r.mu_cached / r.bound:.2f} |")
-            L.append("")
         L.append("The operation count that `mmdesign.codegen.operation_count` reports (and the generated C's "
                  "header comment prints), against the structural count used here:")
         L.append("")
@@ -313,11 +294,7 @@ def render_report(steps: list[StepResult], designs, ref: dict, seconds: float, s
             L.append(f"| {r.spec} | {r.shipped_count['madd']} | {r.shipped_count['exp']} | {r.count['madd']} | "
                      f"{r.count['exp']} |")
         L.append("")
-        L.append("`operation_count` counts n_i (not nnz(B_i)) for B_i u and n + 1 (not nnz(K-bar)) for the K-bar "
-                 "correction, leaves out the activations, the criteria (50)-(51) and the scalar work of the "
-                 "sample, and reports the 2 Nm exponentials that the template evaluates rather than the Nm "
-                 "that the structure needs. The structural count (`bench/lower_bound.py`) is used for the "
-                 "ratios.")
+        L.append("`operation_count` is the structural count itself (`bench/lower_bound.py` calls it), so the cost printed in every generated header is the bound the ratios above use; the two columns must agree.")
         L.append("")
 
     # ---- design

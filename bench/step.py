@@ -194,36 +194,6 @@ def build_ours(d: Design, folder: Path) -> StepProgram:
     return StepProgram("ours", exe, f"{name}_step", folder)
 
 
-def build_ours_mu_cached(d: Design, folder: Path) -> StepProgram | None:
-    """Experiment, not the shipped template: our C with mu(u(k)) kept for the next sample.
-
-    The rendered step evaluates mu(u(k-1)) again although it computed the same values as mu(u(k))
-    one sample earlier. This patches the rendered C (a static copy of mu(u(k)); enough for a
-    single-instance measurement, not a fix: a real one keeps mu in the state struct) to measure
-    what that costs. None when the rendered C no longer has the expected two calls.
-    """
-    folder.mkdir(parents=True, exist_ok=True)
-    name, Nm = d.spec.name, d.mm.Nm
-    files = render(d)
-    c = files[f"{name}.c"]
-    prev = f"    {name}_activations(s->u_prev, mu_prev);\n"
-    now = f"    {name}_activations(u, mu_now);\n"
-    head = f"void {name}_step("
-    if c.count(prev) != 1 or c.count(now) != 1 or c.count(head) != 1:
-        return None
-    c = c.replace(prev, f"    if (mmd_mu_ok == 0) {{ {name}_activations(s->u_prev, mmd_mu); mmd_mu_ok = 1; }}\n"
-                        f"    for (i = 0u; i < {Nm}u; ++i) {{ mu_prev[i] = mmd_mu[i]; }}\n")
-    c = c.replace(now, now + f"    for (i = 0u; i < {Nm}u; ++i) {{ mmd_mu[i] = mu_now[i]; }}\n")
-    c = c.replace(head, f"static {name}_real_t mmd_mu[{Nm}];\nstatic int mmd_mu_ok = 0;\n" + head)
-    files[f"{name}.c"] = c
-    for fname, text in files.items():
-        (folder / fname).write_text(text)
-    drv = _COMMON + _OURS.format(name=name, NX=d.mm.n + 1, NM=Nm) + _MAIN
-    (folder / "drive_ours.c").write_text(drv)
-    exe = _compile(folder, [f"{name}.c", "drive_ours.c"], "ours_mu_cached")
-    return StepProgram("ours_mu_cached", exe, f"{name}_step", folder)
-
-
 def build_peer(d: Design, folder: Path) -> StepProgram:
     """CasADi's C code of :func:`mmdesign.reference.controller_step` and its driver."""
     from mmdesign.reference import controller_step
