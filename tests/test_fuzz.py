@@ -5,6 +5,7 @@ values; a sanitized harness (templates/fuzz_main.c.j2) runs them and fails on an
 output or a u outside its limits; any sanitizer report aborts it."""
 from __future__ import annotations
 
+import os
 import subprocess
 from pathlib import Path
 
@@ -61,7 +62,8 @@ def test_fuzz_step_never_crashes_or_outputs_nan(harnesses, specs, combo):
     name, precision = combo
     scale = max(abs(v) for _, v in specs[name].scenarios[0].reference)
 
-    @settings(max_examples=60, deadline=None, suppress_health_check=list(HealthCheck))
+    @settings(max_examples=60, deadline=None, suppress_health_check=list(HealthCheck),
+              derandomize=bool(os.environ.get("CI")))  # reproducible under CI
     @given(st.lists(st.tuples(values(scale), values(scale)), min_size=1, max_size=400), st.booleans())
     def run(pairs, ftc):
         with np.errstate(over="ignore"):

@@ -4,6 +4,7 @@ in C that does not compile (BuildError)."""
 from __future__ import annotations
 
 import dataclasses
+import os
 
 import numpy as np
 from hypothesis import HealthCheck, given, settings
@@ -53,7 +54,9 @@ scenarios:
 """
 
 
-@settings(max_examples=20, deadline=None, suppress_health_check=list(HealthCheck))
+# derandomized under CI, so that a run is reproducible; locally every run explores new specs
+@settings(max_examples=20, deadline=None, suppress_health_check=list(HealthCheck),
+          derandomize=bool(os.environ.get("CI")))
 @given(spec_texts())
 def test_random_specs_verify_or_are_refused_cleanly(tmp_path_factory, text):
     require_tool("gcc")
