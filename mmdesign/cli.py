@@ -106,13 +106,18 @@ def _plant(args: argparse.Namespace, spec):
     """``--plant PLANT_SPEC``: the nonlinear plant of that spec's ``plant:`` section, sampled at SPEC's T."""
     if not getattr(args, "plant", None):
         return None
+    return _plant_of(args.plant, spec, args.spec)
+
+
+def _plant_of(plant_path: str, spec, spec_path: str):
+    """The ``plant:`` section of the spec at ``plant_path`` as the plant of ``spec``'s controller."""
     from .plant import NonlinearPlant
 
-    pspec = _spec(args.plant)
+    pspec = _spec(plant_path)
     if pspec.plant is None:
-        raise UsageError(f"--plant: {args.plant} has no plant: section")
+        raise UsageError(f"--plant: {plant_path} has no plant: section")
     if pspec.sampling_time != spec.sampling_time:
-        raise UsageError(f"--plant: {args.plant} has sampling_time {pspec.sampling_time:g} s where {args.spec} "
+        raise UsageError(f"--plant: {plant_path} has sampling_time {pspec.sampling_time:g} s where {spec_path} "
                          f"has {spec.sampling_time:g} s; the plant is integrated over the controller's T")
     return NonlinearPlant(pspec.plant, spec.sampling_time)
 
@@ -142,7 +147,6 @@ def cmd_campaign(args: argparse.Namespace) -> int:
 
     from .campaign import plant_report_markdown, report_markdown, run_campaign, run_plant_campaign
     from .outputs import atomic_file
-    from .plant import NonlinearPlant
 
     plots = Path(args.plots) if args.plots else None
     out = Path(args.out)
@@ -150,14 +154,13 @@ def cmd_campaign(args: argparse.Namespace) -> int:
     results, parts = [], []
     for path in args.spec:
         spec = _spec(path)
-        pspec = _spec(args.plant) if args.plant else spec
-        if pspec.plant is None:
+        if not args.plant and spec.plant is None:
             results += run_campaign(_design(spec), plots)
             continue
+        plant = _plant_of(args.plant or path, spec, path)
         if spec.compensation != "gated":  # the comparison needs a calibrated detector
             spec = dataclasses.replace(spec, compensation="gated")
-        d = _design(spec)
-        rows = run_plant_campaign(d, NonlinearPlant(pspec.plant, spec.sampling_time), plots)
+        rows = run_plant_campaign(_design(spec), plant, plots)
         parts.append(plant_report_markdown(rows, spec.name, prefix))
         for r in rows:
             delay = "-" if r.delay is None else r.delay
