@@ -62,13 +62,10 @@ def run_detector(r: np.ndarray, y_ref: np.ndarray, det: DetectorDesign) -> tuple
 
     Same order of operations as ``reference.controller_step`` (used for the calibration only)."""
     b = bs = bf = gp = gm = held = 0.0
-    engaged, count, since, y_prev = False, 0, 0, 0.0
+    engaged, count = False, 0
     detected = np.zeros(len(r), dtype=int)
     comp = np.zeros(len(r))
-    for k, (rk, yk) in enumerate(zip(r, y_ref)):
-        since = 0 if yk != y_prev else min(since + 1, det.settle)
-        y_prev = yk
-        armed = since >= det.settle
+    for k, (rk, armed) in enumerate(zip(r, armed_samples(y_ref, det.settle))):
         c = 0.0
         if not engaged:
             d = rk - b
@@ -95,18 +92,26 @@ def run_detector(r: np.ndarray, y_ref: np.ndarray, det: DetectorDesign) -> tuple
     return detected, comp
 
 
-def _baseline_residual(r: np.ndarray, y_ref: np.ndarray, lam: float, settle: int) -> tuple[np.ndarray, np.ndarray]:
-    """d(k) = r(k) - b(k-1) with an always-adapting baseline, and the armed mask."""
-    d = np.empty(len(r))
-    armed = np.zeros(len(r), dtype=bool)
-    b, since, y_prev = 0.0, 0, 0.0
-    for k, (rk, yk) in enumerate(zip(r, y_ref)):
+def armed_samples(y_ref: np.ndarray, settle: int) -> np.ndarray:
+    """Where detection is armed: ``settle`` samples after k = 0 (y_ref(-1) = 0) and after every
+    reference change, as in the reference step and the C."""
+    armed = np.zeros(len(y_ref), dtype=bool)
+    since, y_prev = 0, 0.0
+    for k, yk in enumerate(y_ref):
         since = 0 if yk != y_prev else min(since + 1, settle)
         y_prev = yk
         armed[k] = since >= settle
+    return armed
+
+
+def _baseline_residual(r: np.ndarray, y_ref: np.ndarray, lam: float, settle: int) -> tuple[np.ndarray, np.ndarray]:
+    """d(k) = r(k) - b(k-1) with an always-adapting baseline, and the armed mask."""
+    d = np.empty(len(r))
+    b = 0.0
+    for k, rk in enumerate(r):
         d[k] = rk - b
         b = b + lam * (rk - b)
-    return d, armed
+    return d, armed_samples(y_ref, settle)
 
 
 def siegmund_threshold(sigma: float, false_alarm_rate: float) -> float:
