@@ -221,14 +221,20 @@ def solve_lmi_reduced(mm: Multimodel, alpha: float) -> ObserverGains | None:
         hi.add_sym(0, 0, tab, -1.0)
         hi.const += KAPPA * np.eye(k)
         bounds += [lo, hi]
-    for blk in bounds:  # these carry no margin
-        r, c, val, bb = _triangle_rows(blk, None, row)
-        rows += r
-        cols += c
-        vals += val
-        b += bb
+
+    def add_psd(blk: _Block, margin: int | None) -> None:
+        """Append the rows of one PSD cone (blk - margin I >= 0, or blk >= 0 without a margin)."""
+        nonlocal row
+        r, c, val, bb = _triangle_rows(blk, margin, row)
+        rows.extend(r)
+        cols.extend(c)
+        vals.extend(val)
+        b.extend(bb)
         cones.append(clarabel.PSDTriangleConeT(blk.size))
         row += len(bb)
+
+    for blk in bounds:  # these carry no margin
+        add_psd(blk, None)
     # 1 <= x_f <= KAPPA as two nonnegative rows
     rows += [row, row + 1]
     cols += [v.xf, v.xf]
@@ -237,13 +243,7 @@ def solve_lmi_reduced(mm: Multimodel, alpha: float) -> ObserverGains | None:
     cones.append(clarabel.NonnegativeConeT(2))
     row += 2
     for blk in blocks:
-        r, c, val, bb = _triangle_rows(blk, v.t, row)
-        rows += r
-        cols += c
-        vals += val
-        b += bb
-        cones.append(clarabel.PSDTriangleConeT(blk.size))
-        row += len(bb)
+        add_psd(blk, v.t)
     A = sp.csc_matrix((vals, (rows, cols)), shape=(row, nvar))
     q = np.zeros(nvar)
     q[v.t] = -1.0  # maximise t
