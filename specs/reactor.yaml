@@ -32,6 +32,7 @@ controller:
   u_min: 0.0                # W
   u_max: 250.0              # W
   u_initial: 0.0
+  input_limit: 1000.0       # K: a reading beyond +-1000 K is a broken sensor, handled like NaN (u held)
 supervisor: {zeta: 1.0, beta: 1.0, delta: 0.1, hysteresis: 0.05, dwell: 3}   # eq. (50); hysteresis and dwell against chattering
 scenarios:
   - name: step_fault
