@@ -101,9 +101,10 @@ def _campaign(runs: int, workers: int, out: Path) -> dict:
     if res.returncode != 0:
         raise RuntimeError(f"{' '.join(cmd)} failed:\n{res.stderr}")
     m = re.search(r"(\d+) closed-loop samples in ([0-9.]+) s", res.stdout)
+    e = re.search(r"engine start ([0-9.]+) s", res.stdout)
     rows = sum(1 for _ in open(out / "results.csv")) - 1
     return {"runs": runs, "workers": workers, "wall_s": wall, "samples": int(m.group(1)), "runs_s": float(m.group(2)),
-            "rows": rows, "load": (load0, _load()),
+            "engine_s": float(e.group(1)), "rows": rows, "load": (load0, _load()),
             "command": f"campaign specs/{SPEC.name} --runs {runs} --seed 1 --workers {workers} --out DIR"}
 
 
@@ -114,11 +115,21 @@ def run(smoke: bool = False) -> dict:
     print(f"  Python {tp['py_rate']:.0f} samples/s, compiled {tp['c_rate']:.0f} samples/s: {tp['ratio']:.0f}x",
           flush=True)
     with tempfile.TemporaryDirectory(prefix="mmdesign-campaign-bench-") as tmp:
-        scale_runs = 4 if smoke else 400
-        print(f"bench: campaign scaling, {scale_runs} runs on 1 and 2 workers", flush=True)
-        out["scale1"] = _campaign(scale_runs, 1, Path(tmp) / "w1")
-        out["scale2"] = _campaign(scale_runs, 2, Path(tmp) / "w2")
-        same = (Path(tmp) / "w1" / "results.csv").read_bytes() == (Path(tmp) / "w2" / "results.csv").read_bytes()
+        scale_runs = 4 if smoke else 800
+        repeats = 1 if smoke else 2
+        print(f"bench: campaign scaling, {scale_runs} runs on 1 and 2 workers, alternated {repeats} time(s)",
+              flush=True)
+        one, two = [], []
+        for r in range(repeats):  # alternated, so that a change in the machine's load hits both sides
+            one.append(_campaign(scale_runs, 1, Path(tmp) / f"w1_{r}"))
+            two.append(_campaign(scale_runs, 2, Path(tmp) / f"w2_{r}"))
+        # the least disturbed run of each side (as timeit does): other users only ever add time
+        out["scale1"] = min(one, key=lambda c: c["runs_s"])
+        out["scale2"] = min(two, key=lambda c: c["runs_s"])
+        out["scale_all"] = ([c["runs_s"] for c in one], [c["runs_s"] for c in two])
+        first = (Path(tmp) / "w1_0" / "results.csv").read_bytes()
+        same = all((Path(tmp) / f"w{w}_{r}" / "results.csv").read_bytes() == first
+                   for w in (1, 2) for r in range(repeats))
         out["scale_identical"] = same
         print(f"  1 worker {out['scale1']['runs_s']:.1f} s, 2 workers {out['scale2']['runs_s']:.1f} s", flush=True)
         big = 6 if smoke else 2000
@@ -136,6 +147,7 @@ def render(r: dict) -> str:
     tp, s1, s2, big = r["throughput"], r["scale1"], r["scale2"], r["big"]
     scaling = s1["runs_s"] / s2["runs_s"]
     loads = [tp["load"], s1["load"], s2["load"], big["load"]]
+    t1s, t2s = r.get("scale_all", ([s1["runs_s"]], [s2["runs_s"]]))
     lmin = min(l[0][0] for l in loads)
     lmax = max(max(l[0][0], l[1][0]) for l in loads)
     L = [HEADING, "",
@@ -155,7 +167,12 @@ def render(r: dict) -> str:
          "uses the compiled loop.", "",
          f"**Scaling**, `mmdesign campaign ... --runs {s1['runs']}` ({s1['rows']} rows, {s1['samples']} samples) on "
          f"a LocalCluster: 1 worker {s1['runs_s']:.1f} s, 2 workers {s2['runs_s']:.1f} s for the runs: "
-         f"**{scaling:.2f}x** (results.csv byte-identical: {'yes' if r['scale_identical'] else 'NO'}).", "",
+         f"**{scaling:.2f}x** (results.csv byte-identical: {'yes' if r['scale_identical'] else 'NO'}). The time of "
+         "the runs starts when the workers are up and have loaded the compiled loop (the cluster's start, "
+         f"{s1['engine_s']:.1f} s and {s2['engine_s']:.1f} s, is a fixed cost, reported apart by the command); the "
+         f"two sides were run alternately, {len(t1s)} time(s) each (1 worker: "
+         f"{', '.join(f'{t:.1f}' for t in t1s)} s; 2 workers: {', '.join(f'{t:.1f}' for t in t2s)} s), "
+         "and the fastest of each is compared.", "",
          f"**Campaign** `mmdesign {big['command']}`: {big['rows']} closed-loop runs ({big['runs']} runs x 5 "
          f"scenarios x 3 modes = {big['runs'] * 5} plant runs per mode) of 1000 samples, {big['samples']} samples: "
          f"**{big['wall_s']:.0f} s** wall for the whole command (design, RK4 check against CVODES, cluster, "

@@ -16,23 +16,10 @@ from typing import Any
 
 import numpy as np
 
+from . import progress
 from .errors import UsageError
 
 RK_TOLERANCE = 1e-6  # default: largest |y_RK4 - y_CVODES| relative to the reference's span
-
-
-def _progress(total: int, quiet: bool):
-    """A tqdm bar on a terminal; otherwise nothing until the end."""
-    if quiet or not sys.stderr.isatty():
-        return None, lambda: None
-    from tqdm import tqdm
-
-    bar = tqdm(total=total, unit="run", file=sys.stderr, dynamic_ncols=True)
-
-    def update(done: int, _total: int) -> None:
-        bar.update(done - bar.n)
-
-    return update, bar.close
 
 
 def scenarios_of(spec) -> tuple:
@@ -104,14 +91,20 @@ def run(args: Any, load_plant_spec, make_design=None) -> int:
     job = dataclasses.replace(job, substeps=substeps)
     load(sources)  # compiled (once per machine) before the runs are timed
     t_setup = time.perf_counter() - t0
-    update, close = _progress(args.runs, args.quiet)
-    t1 = time.perf_counter()
+    bar = progress.counter(args.runs, "campaign", unit="run")
+    clock = {"start": time.perf_counter()}
+    t_call = clock["start"]
+
+    def ready() -> None:  # the engine can take runs: the runs' clock starts here
+        clock["start"] = time.perf_counter()
+
     try:
         rows = execute(job, args.runs, chunk=args.chunk or 0, workers=args.workers, scheduler=args.scheduler,
-                       progress=update)
+                       progress=bar.update, ready=ready)
     finally:
-        close()
-    t_runs = time.perf_counter() - t1
+        bar.close()
+    t_runs = time.perf_counter() - clock["start"]
+    t_engine = clock["start"] - t_call  # the cluster's start and its workers' loading of the loop
     if plant_spec is not None:
         plant_text = (f"The plant is its `plant:` section, integrated by {substeps} classical RK4 step(s) per "
                       f"sample, compiled with the generated controller; on the first scenario the RK4 output is "
@@ -158,7 +151,7 @@ def run(args: Any, load_plant_spec, make_design=None) -> int:
     samples = sum(sc.steps for sc in scenarios) * len(modes) * args.runs
     print(f"wrote {out}/results.csv ({len(rows)} rows), summary.md and {len(figures)} figures; "
           f"{samples} closed-loop samples in {t_runs:.1f} s ({samples / max(t_runs, 1e-9):.3g} samples/s), "
-          f"setup {t_setup:.1f} s; " + (f"RK4 {substeps} step(s) per sample" if plant_spec is not None
+          f"setup {t_setup:.1f} s, engine start {t_engine:.1f} s; " + (f"RK4 {substeps} step(s) per sample" if plant_spec is not None
                                          else "the multimodel as the plant"))
     return 0
 

@@ -176,13 +176,17 @@ def chunks(runs: int, size: int) -> list[tuple[int, int]]:
 
 
 def execute(job: Job, runs: int, *, chunk: int = 0, workers: int | None = None, scheduler: str | None = None,
-            progress: Callable[[int, int], None] | None = None) -> list[tuple]:
+            progress: Callable[[int, int], None] | None = None,
+            ready: Callable[[], None] | None = None) -> list[tuple]:
     """Every row of the campaign, in (run, scenario, mode) order.
 
     Neither ``workers`` nor ``scheduler``: in this process. ``workers``: a Dask ``LocalCluster`` of that
     many single-threaded worker processes, closed at the end. ``scheduler``: the Dask cluster at that
     address. A task is a chunk of runs; a chunk whose worker is lost is run again by Dask, and each
     chunk's rows are kept once, by its index. ``progress(done_runs, runs)`` is called as chunks finish.
+    ``ready()`` is called once the engine can take runs: at once in this process; on Dask, when the
+    workers are up and each has loaded the compiled loop, so that the time from ``ready`` to the return
+    is the time of the runs alone (the cluster's start is a fixed cost, not the engine's throughput).
     """
     size = chunk or default_chunk(runs, workers or (2 if scheduler else 1))
     parts = chunks(runs, size)
@@ -199,10 +203,12 @@ def execute(job: Job, runs: int, *, chunk: int = 0, workers: int | None = None, 
             progress(done, runs)
 
     if workers is None and scheduler is None:
+        if ready:
+            ready()
         for i, (a, b) in enumerate(parts):
             keep(i, run_chunk(job, a, b))
     else:
-        _execute_dask(job, parts, keep, workers, scheduler)
+        _execute_dask(job, parts, keep, workers, scheduler, ready)
     missing = [i for i in range(len(parts)) if i not in got]
     if missing:
         raise RuntimeError(f"campaign chunks {missing} returned no rows")
@@ -214,8 +220,13 @@ def default_chunk(runs: int, workers: int) -> int:
     return max(1, min(200, math.ceil(runs / (8 * max(1, workers)))))
 
 
+def _warm(sources: LoopSources) -> None:
+    """On a worker: compile (once per machine) and load the closed loop before the first chunk."""
+    load(sources)
+
+
 def _execute_dask(job: Job, parts: Sequence[tuple[int, int]], keep: Callable[[int, list], None],
-                  workers: int | None, scheduler: str | None) -> None:
+                  workers: int | None, scheduler: str | None, ready: Callable[[], None] | None) -> None:
     import contextlib
 
     from dask.distributed import Client, LocalCluster, as_completed
@@ -227,7 +238,11 @@ def _execute_dask(job: Job, parts: Sequence[tuple[int, int]], keep: Callable[[in
             cluster = stack.enter_context(LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                                                        dashboard_address=None, host="127.0.0.1"))
             client = stack.enter_context(Client(cluster))
+            client.wait_for_workers(workers, timeout="120s")
+        client.run(_warm, job.sources)
         job_f = client.scatter(job, broadcast=True, hash=False)
+        if ready:
+            ready()
         token = f"{job.sources.key}-{job.seed}-{len(parts)}-{id(job):x}"
         futures = {client.submit(run_chunk, job_f, a, b, key=f"mmdesign-chunk-{token}-{i}"): i
                    for i, (a, b) in enumerate(parts)}

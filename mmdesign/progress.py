@@ -40,3 +40,29 @@ def iterate(items: Iterable[T], desc: str, total: int | None = None, unit: str =
 
     yield from tqdm(items, desc=desc, total=total, unit=unit, file=_settings["stream"] or sys.stderr,
                     delay=_settings["delay"], leave=False, dynamic_ncols=True)
+
+
+class Counter:
+    """A bar for work that reports how much is done (``update(done, total)``), e.g. results that
+    come back from a cluster out of order; silent unless :func:`enabled`."""
+
+    def __init__(self, total: int, desc: str, unit: str = "it") -> None:
+        self._bar = None
+        if enabled():
+            from tqdm import tqdm
+
+            self._bar = tqdm(total=total, desc=desc, unit=unit, file=_settings["stream"] or sys.stderr,
+                             delay=_settings["delay"], dynamic_ncols=True)
+
+    def update(self, done: int, _total: int | None = None) -> None:
+        if self._bar is not None:
+            self._bar.update(done - self._bar.n)
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.close()
+
+
+def counter(total: int, desc: str, unit: str = "it") -> Counter:
+    """A :class:`Counter` of ``total`` units."""
+    return Counter(total, desc, unit)

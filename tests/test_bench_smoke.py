@@ -103,3 +103,22 @@ def test_bench_report_is_written(tmp_path):
                     "## Targets"):
         assert heading in text
     assert "| synth2 | 2 | 8 |" in text
+
+
+def test_campaign_bench_runs_at_smoke_size(tmp_path):
+    """bench/campaign_bench.py end to end at a tiny size: the compiled loop against the Python loop, the
+    1- and 2-worker LocalCluster runs (byte-identical rows) and the section it writes into a report."""
+    require_tool("gcc")
+    from bench.campaign_bench import HEADING, main
+
+    doc = tmp_path / "benchmarks.md"
+    doc.write_text("# Benchmarks\n\n## Other\n\nkept\n")
+    assert main(["--smoke", "--into", str(doc)]) == 0
+    text = doc.read_text()
+    assert "## Other\n\nkept" in text and text.count(HEADING) == 1
+    section = text[text.index(HEADING):]
+    assert "results.csv byte-identical: yes" in section
+    rows = [line for line in section.splitlines() if line.startswith("| ") and "target" not in line]
+    assert len(rows) == 3  # throughput, 10^4-run campaign, scaling: each with its measured value
+    ratio = float(section.split("samples/s**: **")[1].split("x**")[0])
+    assert ratio > 1.0  # the compiled loop is faster than the Python loop even at smoke size

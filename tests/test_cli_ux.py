@@ -335,6 +335,24 @@ def test_progress_shows_on_a_terminal_only_and_quiet_silences_it():
     assert run(io.StringIO(), quiet=False) == ""  # a pipe or a log file: nothing
 
 
+def test_a_counter_bar_follows_out_of_order_completions_on_a_terminal_only():
+    """The campaign's bar: chunks come back from the cluster in any order, each reporting runs done."""
+    def run(stream, quiet: bool) -> str:
+        progress.configure(quiet=quiet, stream=stream, delay=0.0)
+        try:
+            bar = progress.counter(10, "campaign", unit="run")
+            for done in (3, 7, 10):
+                bar.update(done, 10)
+            bar.close()
+        finally:
+            progress.configure(quiet=True)
+        return stream.getvalue()
+
+    shown = run(_Terminal(), quiet=False)
+    assert "campaign" in shown and "10/10" in shown
+    assert run(_Terminal(), quiet=True) == "" and run(io.StringIO(), quiet=False) == ""
+
+
 @pytest.mark.slow
 def test_a_long_simulate_prints_the_csv_size_and_no_progress_into_a_pipe(tmp_path):
     spec = _mutate(tmp_path, "    steps: 1200\n", "    steps: 100001\n", src=SPECS / "numerical.yaml")
