@@ -8,7 +8,7 @@ SPECS := $(sort $(wildcard specs/*.yaml) $(IDENTIFIED))
 # The design reports show the Cortex-M4F figures of the last `make firmware` run (docs/firmware.json).
 FIRMWARE_JSON := $(if $(wildcard docs/firmware.json),--firmware docs/firmware.json)
 
-.PHONY: all venv generate test test-fast bench bench-campaign firmware plots campaign schema clean report-screenshots
+.PHONY: all venv generate test test-fast bench bench-campaign observers firmware plots campaign schema clean report-screenshots
 
 all: generate
 
@@ -74,6 +74,10 @@ bench: $(STAMP)
 ## report-screenshots: the top of every generated design report, as a person sees it (docs/report/)
 report-screenshots: $(STAMP)
 	$(PY) -m mmdesign.browser generated/*/report.html --out docs/report
+
+## observers: the observer kinds side by side (uimo, pimo, filtered settings): docs/observers.md and .png
+observers: $(STAMP)
+	$(PY) bench/observers.py --out docs/observers.md
 
 ## bench-campaign: only the Monte Carlo campaign's section of docs/benchmarks.md (bench/campaign_bench.py)
 bench-campaign: $(STAMP)

@@ -44,6 +44,14 @@ FAULT_SHAPES = ("step", "ramp", "sine", "intermittent")
 COMPENSATION_MODES = ("always", "gated", "off")
 PRECISIONS = ("double", "float")
 SYNTHESES = ("auto", "lmi", "structured", "lmi_reduced")
+OBSERVER_KINDS = ("uimo", "pimo", "filtered")
+KIND_KEYS: dict[str, frozenset[str]] = {
+    "uimo": frozenset({"synthesis"}),
+    "pimo": frozenset(),
+    "filtered": frozenset({"fault_variation"}),
+}
+"""The observer keys each kind uses besides kind and decay_rate; another is refused with its line."""
+FAULT_VARIATION_DEFAULT = 0.15
 INTEGRATORS = ("cvodes", "rk")
 INITIALS = ("arx", "spec")
 SHAPE_PARAMS = {"step": (), "ramp": ("duration",), "sine": ("period",), "intermittent": ("period", "duty")}
@@ -209,6 +217,15 @@ OBSERVER = (
         "reformulations\"). `auto` runs `lmi` while Nm^2 (n+1)^2 <= 441, where one full solve took under 1 s, "
         "and `lmi_reduced` above (docs/benchmarks.md, \"Where auto switches\"); `design` prints which ran and why",
         _enum(SYNTHESES), default="auto", symbol="eqs. (23)-(24)"),
+    Key("kind", _choice_type(OBSERVER_KINDS), "the multiobserver: the paper's unknown-input one (`uimo`, f-hat "
+        "from y(k) at once), the proportional-integral one it compares with (`pimo`), or `filtered`, a PI "
+        "multiobserver whose gain minimises the certified RMS gain from measurement noise to f-hat - f "
+        "(docs/method.md, \"Observer kinds\"); `synthesis` is for `uimo`, `fault_variation` for `filtered`",
+        _enum(OBSERVER_KINDS), default="uimo", symbol="eq. (25) with E-bar = 0 for pimo, filtered"),
+    Key("fault_variation", "number > 0", "`filtered` only: the expected change of the fault per sample, as a "
+        "multiple of the noise's standard deviation. Small filters more and follows a fault more slowly; "
+        "large approaches the `uimo`", _num(exclusiveMinimum=0, maximum=1e6),
+        default_doc=f"`{FAULT_VARIATION_DEFAULT}`", symbol="sigma_w / sigma_v"),
 )
 
 CONTROLLER = (

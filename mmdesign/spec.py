@@ -29,6 +29,7 @@ from .validate import (DOCUMENT, MISSING, Checker, dotted, is_finite, is_number,
                        plural, suggestion, to_float)
 from .validate import unknown_keys  # noqa: F401  (re-exported: mmdesign.spec.unknown_keys)
 from .keys import CRITERIA, CRITERION_KEYS, DEFAULT_CRITERION, DEFAULT_TRANSFER, SUPERVISOR_KEYS, TRANSFERS
+from .keys import FAULT_VARIATION_DEFAULT, KIND_KEYS, OBSERVER_KINDS
 from .yamlpos import YamlSyntaxError, load_located
 
 
@@ -47,6 +48,8 @@ class ObserverSpec:
 
     decay_rate: float | None
     synthesis: str = "auto"  # 'auto': the full LMIs while fast, lmi_reduced above (design/synthesis.py)
+    kind: str = "uimo"  # uimo | pimo | filtered (design/pimo.py)
+    fault_variation: float = FAULT_VARIATION_DEFAULT  # filtered: sigma_w / sigma_v
 
 
 @dataclass(frozen=True)
@@ -599,6 +602,23 @@ def _read_observer(ck: Checker) -> ObserverSpec | None:
     if ck.section(base, base) is None:
         return None
     synthesis = _read_choice(ck, base + ("synthesis",), SYNTHESES, "auto")
+    kind_ = _read_choice(ck, base + ("kind",), OBSERVER_KINDS, "uimo")
+    if kind_ is None:
+        return None
+    obs = ck.get(base)
+    named = "" if "kind" in obs else " (the default)"
+    users_of = {k: [c for c in OBSERVER_KINDS if k in KIND_KEYS[c]] for c in KIND_KEYS for k in KIND_KEYS[c]}
+    refused = False
+    for key in sorted(set(obs) & set(users_of) - KIND_KEYS[kind_]):
+        ck.fail(base + (key,), f"is not used by observer kind '{kind_}'{named}",
+                "no such key, or kind: " + " | ".join(users_of[key]), at_key=True)
+        refused = True
+    variation = FAULT_VARIATION_DEFAULT
+    if "fault_variation" in obs and not refused:
+        variation = ck.number(base + ("fault_variation",), low=0.0, low_open=True, high=1e6,
+                              what="a fault variation > 0 (per sample, relative to the noise)")
+    if refused or variation is None:
+        return None
     value = ck.get(base + ("decay_rate",))
     what = "a decay rate alpha in (0, 0.5), or 'max'"
     if value is MISSING:
@@ -612,7 +632,7 @@ def _read_observer(ck: Checker) -> ObserverSpec | None:
         alpha = ck.number(base + ("decay_rate",), low=0.0, high=0.5, low_open=True, high_open=True, what=what)
         if alpha is None:
             return None
-    return ObserverSpec(alpha, synthesis) if synthesis is not None else None
+    return ObserverSpec(alpha, synthesis, kind_, variation) if synthesis is not None else None
 
 
 def _weight(value: Any, size: int) -> np.ndarray | None:

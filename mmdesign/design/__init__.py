@@ -16,9 +16,11 @@ from .certificate import Certificate, certify
 from .lq import LqGain, design_bank
 from .synthesis import choose_synthesis
 from .uimo import ObserverGains, SolverFailure, bound_explanation, largest_feasible, solve_lmi, solve_structured
+from .pimo import solve_filtered, solve_pimo
 from .uimo_fast import solve_lmi_reduced
 
-SOLVERS = {"lmi": solve_lmi, "structured": solve_structured, "lmi_reduced": solve_lmi_reduced}
+SOLVERS = {"lmi": solve_lmi, "structured": solve_structured, "lmi_reduced": solve_lmi_reduced,
+           "pimo": solve_pimo, "filtered": solve_filtered}
 
 
 @dataclass(frozen=True)

@@ -71,7 +71,11 @@ def summary(d: Design) -> str:
              + (f"\nsynthesis: {g.synthesis}, because {d.synthesis_reason}" if d.synthesis_reason else ""),
              f"certificate: {c.pairs} LMI blocks, min eig {c.lmi_min_eig:.3g} (relative {c.lmi_min_eig_relative:.3g}); "
              f"max rho(N_ij) = {c.max_spectral_radius:.6g} < sqrt(1-2 alpha) = {c.rate_bound:.6g}; "
-             f"cond(X) = {c.X_cond:.3g}; (24) residual {c.equality_residual:.2g}"]
+             f"cond(X) = {c.X_cond:.3g}; "
+             + (f"(24) residual {c.equality_residual:.2g}" if d.spec.observer.kind == "uimo" else
+                "E-bar = 0, (24) does not apply"
+                + (f"; noise to f-hat: RMS gain <= {c.noise_gain:.4g} (certified)" if c.noise_gain is not None
+                   else ""))]
     if d.detector is not None:
         det = d.detector
         lines.append(f"detector: CUSUM drift nu = {det.nu:.4g}, threshold h = {det.h:.4g} (noise-driven sigma_d "

@@ -16,6 +16,7 @@ import numpy as np
 
 from ..errors import DesignError
 from ..model import Multimodel
+from .pimo import PI_KINDS, noise_gain_bound
 from .uimo import ObserverGains
 
 REL_TOL = 1e-10  # a positive definite block must have lambda_min > REL_TOL * lambda_max
@@ -38,9 +39,13 @@ class Certificate:
     synthesis: str
     solver: str
     solver_margin: float
+    noise_gain: float | None = None  # pimo, filtered: certified RMS(f-hat - f) / RMS(noise) (design/pimo.py)
 
     def as_dict(self) -> dict:
-        return asdict(self)
+        d = asdict(self)
+        if d["noise_gain"] is None:  # the UIMO's f-hat takes all the noise: no bound to state
+            del d["noise_gain"]
+        return d
 
 
 def vertex_matrices(mm: Multimodel, g: ObserverGains) -> list[list[np.ndarray]]:
@@ -60,7 +65,9 @@ def certify(mm: Multimodel, g: ObserverGains) -> Certificate:
     if lam_X[0] <= REL_TOL * lam_X[-1]:
         raise DesignError(f"X-bar is not positive definite (lambda_min = {lam_X[0]:.3g})")
     Tb = mm.Tbar
-    eq = max(float(np.max(np.abs(X @ Tb + g.S * float(Ci @ Tb)))) for Ci in mm.Cbar) / (lam_X[-1] * mm.T)
+    unknown_input = g.synthesis not in PI_KINDS  # (24) is the UIMO's decoupling; E-bar = 0 otherwise
+    eq = (max(float(np.max(np.abs(X @ Tb + g.S * float(Ci @ Tb)))) for Ci in mm.Cbar) / (lam_X[-1] * mm.T)
+          if unknown_input else 0.0)
     lmi_min, lmi_rel, dec_min, rho_max = np.inf, np.inf, np.inf, 0.0
     for row in vertex_matrices(mm, g):
         for N in row:
@@ -72,9 +79,12 @@ def certify(mm: Multimodel, g: ObserverGains) -> Certificate:
             D = (1 - 2 * a) * X - N.T @ X @ N
             dec_min = min(dec_min, float(np.linalg.eigvalsh(0.5 * (D + D.T))[0]))
             rho_max = max(rho_max, float(np.max(np.abs(np.linalg.eigvals(N)))))
+    noise = None if unknown_input else noise_gain_bound(mm, g)
     cert = Certificate(a, float(lam_X[0]), float(lam_X[-1] / lam_X[0]), lmi_min, lmi_rel, dec_min, rho_max,
-                       float(np.sqrt(1 - 2 * a)), eq, mm.Nm ** 2, g.synthesis, g.solver, g.margin)
+                       float(np.sqrt(1 - 2 * a)), eq, mm.Nm ** 2, g.synthesis, g.solver, g.margin, noise)
     problems = []
+    if g.synthesis == "filtered" and noise is None:
+        problems.append("a block of the noise-gain LMIs is not positive definite")
     if eq > 1e-9:
         problems.append(f"equality constraints (24) violated by {eq:.3g}")
     if lmi_rel <= REL_TOL:

@@ -23,6 +23,9 @@ def lmi_size(mm: Multimodel) -> int:
 
 def choose_synthesis(mm: Multimodel) -> tuple[str, str]:
     """(synthesis, why): the spec's ``observer.synthesis``, or the choice of ``auto``."""
+    kind = mm.spec.observer.kind
+    if kind != "uimo":  # the PI multiobservers have one synthesis each (design/pimo.py)
+        return kind, f"observer.kind: {kind}"
     asked = mm.spec.observer.synthesis
     if asked != "auto":
         return asked, f"observer.synthesis: {asked}"
