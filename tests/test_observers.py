@@ -196,3 +196,31 @@ def test_the_gated_detector_of_the_filtered_observer_has_a_lower_threshold():
         k0 = sc.fault.start
         assert not np.any(tr.detected[:k0]), sc.name
         assert np.any(tr.detected[k0:k0 + 10]), sc.name
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("corner", [{"hA_i0": 0.8, "A_o": 1.2, "Qr_ref": 25.0}, {"hA_i0": 1.2, "A_o": 0.8, "Qr_ref": 10.0}],
+                         ids=["weak_film_big_jacket_hot_reaction", "strong_film_small_jacket_mild_reaction"])
+def test_filtering_holds_on_a_perturbed_nonlinear_plant(corner):
+    """The plant is not the model: reactor_identified against its first-principles plant at two corners of
+    its declared uncertainty (+-20% heat transfer, reaction heat 10 or 25 W). The noise that reaches f-hat
+    (the difference of runs with and without 0.05 K noise, same plant) stays below 0.3 of the UIMO's."""
+    from mmdesign.pipeline import design
+    from mmdesign.plant import NonlinearPlant
+    from mmdesign.reference import simulate
+    from mmdesign.spec import load_spec
+    from mmdesign.uncertainty import with_parameters
+
+    spec = load_spec(ROOT / "specs" / "reactor_identified.yaml")
+    base = dict(spec.plant.parameters)
+    values = {k: (v if k == "Qr_ref" else base[k] * v) for k, v in corner.items()}
+    plant = NonlinearPlant(with_parameters(spec.plant, values), spec.sampling_time)
+    sc = dataclasses.replace(spec.scenarios[0], fault=None, steps=1500)
+    noise = {}
+    for kind in ("uimo", "filtered"):
+        d = design(_with_kind(spec, kind))
+        noisy = simulate(d, dataclasses.replace(sc, noise_std=0.05, seed=4), "gated", plant=plant)
+        clean = simulate(d, dataclasses.replace(sc, noise_std=0.0), "gated", plant=plant)
+        noise[kind] = float(np.sqrt(np.mean((noisy.f_hat[300:] - clean.f_hat[300:]) ** 2)))
+    assert noise["uimo"] == pytest.approx(0.05, rel=0.15)
+    assert noise["filtered"] <= 0.3 * noise["uimo"], noise

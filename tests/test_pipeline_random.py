@@ -38,6 +38,7 @@ def spec_texts(draw) -> str:
     sigma = draw(st.sampled_from([0.05, 0.3, 2.0]))
     F = draw(st.sampled_from([1.0, -2.0, 0.5]))
     alpha = draw(st.sampled_from(["0.01", "0.2", "0.45"]))  # 'max' (a bisection) is tested elsewhere
+    kind = draw(st.sampled_from(["", ", kind: pimo", ", kind: filtered", ", kind: filtered, fault_variation: 2.0"]))
     hyst = draw(st.sampled_from(["", ", hysteresis: 0.1, dwell: 3"]))
     crit = draw(st.sampled_from(["criterion: fictitious_reference, zeta: 1.0, beta: 1.0, delta: 0.2",
                                  "criterion: prediction, zeta: 1.0, beta: 1.0, delta: 0.2", "criterion: activation"]))
@@ -49,7 +50,7 @@ partial_models:
 {chr(10).join(models)}
 activation: {{variable: u, centers: {centers}, sigma: {sigma}}}
 fault: {{F: {F}}}
-observer: {{decay_rate: {alpha}}}
+observer: {{decay_rate: {alpha}{kind}}}
 controller: {{Q: {{state: 1.0, integral: 0.1}}, R: 1.0, u_min: -1.0, u_max: 1.0, u_initial: 0.0}}
 supervisor: {{{crit}{hyst}}}
 scenarios:
