@@ -48,7 +48,7 @@ OBSERVER_KINDS = ("uimo", "pimo", "filtered")
 KIND_KEYS: dict[str, frozenset[str]] = {
     "uimo": frozenset({"synthesis"}),
     "pimo": frozenset(),
-    "filtered": frozenset({"fault_variation"}),
+    "filtered": frozenset({"fault_variation", "disturbance_input"}),
 }
 """The observer keys each kind uses besides kind and decay_rate; another is refused with its line."""
 FAULT_VARIATION_DEFAULT = 0.15
@@ -220,12 +220,19 @@ OBSERVER = (
     Key("kind", _choice_type(OBSERVER_KINDS), "the multiobserver: the paper's unknown-input one (`uimo`, f-hat "
         "from y(k) at once), the proportional-integral one it compares with (`pimo`), or `filtered`, a PI "
         "multiobserver whose gain minimises the certified RMS gain from measurement noise to f-hat - f "
-        "(docs/method.md, \"Observer kinds\"); `synthesis` is for `uimo`, `fault_variation` for `filtered`",
+        "(docs/method.md, \"Observer kinds\"); `synthesis` is for `uimo`, `fault_variation` and "
+        "`disturbance_input` for `filtered`",
         _enum(OBSERVER_KINDS), default="uimo", symbol="eq. (25) with E-bar = 0 for pimo, filtered"),
     Key("fault_variation", "number > 0", "`filtered` only: the expected change of the fault per sample, as a "
         "multiple of the noise's standard deviation. Small filters more and follows a fault more slowly; "
         "large approaches the `uimo`", _num(exclusiveMinimum=0, maximum=1e6),
         default_doc=f"`{FAULT_VARIATION_DEFAULT}`", symbol="sigma_w / sigma_v"),
+    Key("disturbance_input", "one list per partial model (sizes n_i)", "`filtered` only: the direction B_d,i in which "
+        "a white process disturbance enters each x_i (its standard deviation per sample that of the noise); the "
+        "gain then also minimises what it does to f-hat", {"type": "array", "minItems": 1, "maxItems": MAX_MODELS,
+                                                           "items": {"anyOf": [_num(), {"type": "array",
+                                                                                        "items": _num()}]}},
+        default_doc="none", symbol="B_d", check_only="one list of n_i numbers per partial model"),
 )
 
 CONTROLLER = (

@@ -50,6 +50,7 @@ class ObserverSpec:
     synthesis: str = "auto"  # 'auto': the full LMIs while fast, lmi_reduced above (design/synthesis.py)
     kind: str = "uimo"  # uimo | pimo | filtered (design/pimo.py)
     fault_variation: float = FAULT_VARIATION_DEFAULT  # filtered: sigma_w / sigma_v
+    disturbance_input: tuple[np.ndarray, ...] | None = None  # filtered: B_d,i, one per partial model
 
 
 @dataclass(frozen=True)
@@ -307,7 +308,7 @@ def _read_spec(ck: Checker, file: str, sha256: str, text: str = "") -> Spec | No
         if F is not None and F == 0.0:
             ck.fail(("fault", "F"), "is 0, which violates the rank condition (31)", "a nonzero F")
             F = None
-    observer = _read_observer(ck)
+    observer = _read_observer(ck, models)
     controller = _read_controller(ck, models)
     supervisor = _read_supervisor(ck)
     scenarios = _read_scenarios(ck, models) if "scenarios" in d else ()
@@ -597,7 +598,7 @@ def _read_activation(ck: Checker, models: tuple[PartialModel, ...] | None) -> Ac
     return Activation("u", tuple(cs), sigma)
 
 
-def _read_observer(ck: Checker) -> ObserverSpec | None:
+def _read_observer(ck: Checker, models: tuple[PartialModel, ...] | None) -> ObserverSpec | None:
     base = ("observer",)
     if ck.section(base, base) is None:
         return None
@@ -617,6 +618,11 @@ def _read_observer(ck: Checker) -> ObserverSpec | None:
     if "fault_variation" in obs and not refused:
         variation = ck.number(base + ("fault_variation",), low=0.0, low_open=True, high=1e6,
                               what="a fault variation > 0 (per sample, relative to the noise)")
+    disturbance = None
+    if "disturbance_input" in obs and not refused:
+        disturbance = _read_per_model(ck, base + ("disturbance_input",), models, "disturbance gain")
+        if disturbance is None:
+            return None
     if refused or variation is None:
         return None
     value = ck.get(base + ("decay_rate",))
@@ -632,7 +638,7 @@ def _read_observer(ck: Checker) -> ObserverSpec | None:
         alpha = ck.number(base + ("decay_rate",), low=0.0, high=0.5, low_open=True, high_open=True, what=what)
         if alpha is None:
             return None
-    return ObserverSpec(alpha, synthesis, kind_, variation) if synthesis is not None else None
+    return ObserverSpec(alpha, synthesis, kind_, variation, disturbance) if synthesis is not None else None
 
 
 def _weight(value: Any, size: int) -> np.ndarray | None:
@@ -910,10 +916,16 @@ def _read_fault(ck: Checker, p: tuple[Any, ...], steps: int | None,
 
 
 def _read_x0(ck: Checker, p: tuple[Any, ...], models: tuple[PartialModel, ...] | None) -> tuple[np.ndarray, ...] | None:
+    return _read_per_model(ck, p, models, "initial state")
+
+
+def _read_per_model(ck: Checker, p: tuple[Any, ...], models: tuple[PartialModel, ...] | None,
+                    noun: str) -> tuple[np.ndarray, ...] | None:
+    """One list of n_i finite numbers per partial model (a number for n_i = 1), e.g. x0."""
     value = ck.get(p)
     if models is None:
         return None
-    what = "one list of initial states per partial model, of sizes " + ", ".join(str(m.n) for m in models)
+    what = f"one list of {noun}s per partial model, of sizes " + ", ".join(str(m.n) for m in models)
     if not isinstance(value, list) or len(value) != len(models):
         ck.fail(p, f"is {kind(value)}", what)
         return None
@@ -921,13 +933,14 @@ def _read_x0(ck: Checker, p: tuple[Any, ...], models: tuple[PartialModel, ...] |
     ok = True
     for i, m in enumerate(models):
         row = value[i]
-        if is_number(row) and m.n == 1:
-            row = [row]
-        if not isinstance(row, list) or len(row) != m.n:
-            ck.fail(p + (i,), f"is {kind(row)}", f"{plural(m.n, 'initial state')} of partial model {i}")
+        if is_number(row) and m.n == 1:  # a bare number for a first-order model
+            vals = [ck.number(p + (i,), what=f"a finite {noun}")]
+        elif not isinstance(row, list) or len(row) != m.n:
+            ck.fail(p + (i,), f"is {kind(row)}", f"{plural(m.n, noun)} of partial model {i}")
             ok = False
             continue
-        vals = [ck.number(p + (i, j), what="a finite initial state") for j in range(m.n)]
+        else:
+            vals = [ck.number(p + (i, j), what=f"a finite {noun}") for j in range(m.n)]
         if None in vals:
             ok = False
             continue

@@ -224,3 +224,32 @@ def test_filtering_holds_on_a_perturbed_nonlinear_plant(corner):
         noise[kind] = float(np.sqrt(np.mean((noisy.f_hat[300:] - clean.f_hat[300:]) ** 2)))
     assert noise["uimo"] == pytest.approx(0.05, rel=0.15)
     assert noise["filtered"] <= 0.3 * noise["uimo"], noise
+
+
+def test_disturbance_input_of_the_wrong_size_is_one_located_line():
+    text = mutate("observer:\n  decay_rate: 0.1\n",
+                  "observer: {decay_rate: 0.1, kind: filtered, disturbance_input: [[1.0], [1.0]]}\n")
+    line = _problem(text)
+    assert line.startswith("s.yaml:16:") and "disturbance_input[1]" in line and "2 disturbance gains" in line, line
+    line = _problem(mutate("observer:\n  decay_rate: 0.1\n",
+                           "observer: {decay_rate: 0.1, kind: pimo, disturbance_input: [1.0, [1.0, 0.5]]}\n"))
+    assert "is not used by observer kind 'pimo'" in line, line
+    ok = parse_spec(mutate("observer:\n  decay_rate: 0.1\n",
+                           "observer: {decay_rate: 0.1, kind: filtered, disturbance_input: [1.0, [1.0, 0.5]]}\n"))
+    assert [b.tolist() for b in ok.observer.disturbance_input] == [[1.0], [1.0, 0.5]]
+
+
+@pytest.mark.slow
+def test_a_declared_process_disturbance_lowers_its_certified_gain_to_f_hat(kinds_of):
+    """observer.disturbance_input adds B-bar_d' X B-bar_d to the filtered synthesis: the certified H2 bound
+    from that disturbance to f-hat - f, sqrt(B-bar_d' X B-bar_d), is lower than the design that ignores it."""
+    from mmdesign.design import synthesize
+    from mmdesign.design.pimo import disturbance_column, h2_blocks
+
+    plain = kinds_of("numerical")["filtered"]
+    B = tuple(10.0 * np.ravel(m.B) for m in plain.spec.partial_models)
+    told = synthesize(_with_kind(plain.spec, "filtered", disturbance_input=B))
+    Bd = disturbance_column(told.mm)
+    assert all(np.linalg.eigvalsh(M)[0] > 0 for M in h2_blocks(told.mm, told.observer))
+    bound = {k: float(np.sqrt(Bd @ d.observer.X @ Bd)) for k, d in (("plain", plain), ("told", told))}
+    assert bound["told"] < 0.9 * bound["plain"], bound

@@ -805,3 +805,9 @@ def test_docs_cover_every_key_and_limit():
     for name, value in [("MAX_MODELS", MAX_MODELS), ("MAX_ORDER", MAX_ORDER), ("MAX_NAME", MAX_NAME)]:
         assert f"`{name}` = {value}" in doc or f"| `{name}` | {value} |" in doc
     assert f"{MAX_STEPS:,}".replace(",", " ") in doc
+
+
+def test_x0_takes_a_bare_number_for_a_first_order_model():
+    """docs/spec.md: 'for n_i = 1 a bare number is accepted'; it used to end in a generic error."""
+    spec = parse_spec(mutate("      magnitude: 0.1\n", "      magnitude: 0.1\n    x0: [0.5, [1.0, 0.5]]\n"), "s.yaml")
+    assert [x.tolist() for x in spec.scenarios[0].x0] == [[0.5], [1.0, 0.5]]

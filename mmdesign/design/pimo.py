@@ -96,11 +96,16 @@ def solve_filtered(mm: Multimodel, alpha: float, variation: float | None = None)
     ez[0, -1] = 1.0  # z = e_f, the fault-estimate error
     cons = [X >> eye, X << KAPPA * eye, cp.bmat([[gamma, W.T], [W, X]]) >> 0]
     # objective: L' X L (the noise) + variation^2 X_ff (the fault's random walk enters at e_f)
+    # + B-bar_d' X B-bar_d (a process disturbance, observer.disturbance_input)
     for Cj in mm.Cbar:
         XA = X @ mm.Abar - W @ Cj.reshape(1, -1)
         B = cp.bmat([[X, XA, np.zeros((N1, 1))], [XA.T, (1 - 2 * alpha) * X, ez.T], [np.zeros((1, N1)), ez, np.eye(1)]])
         cons.append(0.5 * (B + B.T) >> MIN_MARGIN * np.eye(2 * N1 + 1))
-    prob = cp.Problem(cp.Minimize(gamma[0, 0] + variation * variation * X[N1 - 1, N1 - 1]), cons)
+    cost = gamma[0, 0] + variation * variation * X[N1 - 1, N1 - 1]
+    Bd = disturbance_column(mm)
+    if Bd is not None:  # a process disturbance w, e(k+1) = ... + B-bar_d w: + B-bar_d' X B-bar_d
+        cost = cost + cp.trace(X @ np.outer(Bd, Bd))
+    prob = cp.Problem(cp.Minimize(cost), cons)
     _solve(prob, alpha)
     if prob.status in ("infeasible", "infeasible_inaccurate"):
         return None
@@ -111,6 +116,12 @@ def solve_filtered(mm: Multimodel, alpha: float, variation: float | None = None)
     if margin <= 0:
         return None
     return ObserverGains(g.alpha, g.X, g.S, g.W, g.Kbar, g.Ebar, g.synthesis, margin, g.solver)
+
+
+def disturbance_column(mm: Multimodel) -> np.ndarray | None:
+    """B-bar_d = [B_d,1; ...; B_d,Nm; 0] of ``observer.disturbance_input``, or None."""
+    bd = mm.spec.observer.disturbance_input
+    return None if bd is None else np.concatenate([*[np.asarray(b, dtype=float) for b in bd], [0.0]])
 
 
 def h2_blocks(mm: Multimodel, g: ObserverGains) -> list[np.ndarray]:
