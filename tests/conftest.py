@@ -8,8 +8,13 @@ Tests that design, simulate long runs, cross-compile or sweep are marked ``slow`
 """
 from __future__ import annotations
 
+import contextlib
 import os
 import shutil
+import subprocess
+import sys
+import tempfile
+import warnings
 from pathlib import Path
 
 import pytest
@@ -40,6 +45,71 @@ def require_module(name: str):
         if os.environ.get("CI"):
             pytest.fail(msg)
         pytest.skip(msg)
+
+
+@contextlib.contextmanager
+def _inside(folder: Path | None):
+    """``contextlib.chdir`` (Python 3.11) for 3.10."""
+    before = os.getcwd()
+    os.chdir(folder or before)
+    try:
+        yield
+    finally:
+        os.chdir(before)
+
+
+def run_cli(*args, cwd: Path | None = None) -> subprocess.CompletedProcess:
+    """``mmdesign ARGS`` in this process, as a shell would see it: exit status, stdout, stderr.
+
+    It saves the start of a new interpreter (about a second) per call; most CLI tests are bad-input
+    checks that stop before any work. As in a new process, ``sys.stdout`` and ``sys.stderr`` write to
+    file descriptors 1 and 2, and those are what is read back, so solver output printed past Python,
+    and a verb's own capture of it (:mod:`mmdesign.capture`), behave as they do from a shell;
+    warnings print on stderr under Python's default filters. The entry point itself
+    (``python -m mmdesign``: imports, signals) is tested through :func:`run_module`.
+    """
+    from mmdesign.cli import main
+
+    argv = [str(a) for a in args]
+    streams = sys.stdout, sys.stderr
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        sys.stderr.write(warnings.formatwarning(message, category, filename, lineno, line))
+
+    with tempfile.TemporaryFile() as out, tempfile.TemporaryFile() as err, _inside(cwd), \
+            warnings.catch_warnings():
+        warnings.resetwarnings()
+        warnings.simplefilter("default")
+        for category in (DeprecationWarning, PendingDeprecationWarning, ImportWarning, ResourceWarning):
+            warnings.simplefilter("ignore", category)
+        warnings.showwarning = show
+        for stream in streams:
+            stream.flush()
+        saved = [os.dup(1), os.dup(2)]
+        os.dup2(out.fileno(), 1)
+        os.dup2(err.fileno(), 2)
+        sys.stdout = open(1, "w", encoding="utf-8", closefd=False)
+        sys.stderr = open(2, "w", encoding="utf-8", errors="backslashreplace", buffering=1, closefd=False)
+        try:
+            try:
+                status = main(argv)
+            except SystemExit as exc:  # argparse: --help, usage errors
+                status = exc.code if isinstance(exc.code, int) else int(exc.code is not None)
+        finally:
+            for stream in (sys.stdout, sys.stderr):
+                stream.close()  # flushes; fds 1 and 2 stay open (closefd=False)
+            sys.stdout, sys.stderr = streams
+            for fd, copy in ((1, saved[0]), (2, saved[1])):
+                os.dup2(copy, fd)
+                os.close(copy)
+        text = [f.seek(0) or f.read().decode("utf-8", "replace") for f in (out, err)]
+    return subprocess.CompletedProcess(["mmdesign", *argv], status, text[0], text[1])
+
+
+def run_module(*args, cwd: Path | None = None, timeout: float | None = None) -> subprocess.CompletedProcess:
+    """``python -m mmdesign ARGS`` in a new interpreter."""
+    return subprocess.run([sys.executable, "-m", "mmdesign", *map(str, args)], capture_output=True, text=True,
+                          cwd=cwd, timeout=timeout)
 
 
 @pytest.fixture(scope="session")

@@ -20,7 +20,7 @@ from mmdesign.reference import simulate
 from mmdesign.spec import FaultSignal, Scenario
 from mmdesign.uncertainty import with_parameters
 
-from .conftest import SPECS
+from .conftest import SPECS, run_cli
 
 COLUMNS_FIXED = ["run", "scenario", "mode", "seed"]
 FIGURES = ["rms", "rms_settled", "peak", "detected", "detection_delay", "false_alarm", "f_hat_rms", "switches",
@@ -41,6 +41,7 @@ def _text(rows):
     return [tuple(repr(v) for v in r) for r in rows]
 
 
+@pytest.mark.slow
 def test_compiled_loop_is_the_reference_loop_on_a_drawn_plant(gated_reactor, reactor_job):
     """The generated C with the CasADi RK4 plant against reference.simulate with CasADi's own rk
     integrator on the same drawn plant: the same loop up to rounding."""
@@ -85,6 +86,7 @@ def test_multimodel_loop_is_the_reference_loop(designs, specs):
     assert np.max(np.abs(rows[:, COLUMNS.index("u")] - tr.u)) <= 1e-9 * max(1.0, np.ptp(tr.u))
 
 
+@pytest.mark.slow
 def test_rows_depend_on_the_seed_and_run_only(reactor_job):
     job = dataclasses.replace(reactor_job, scenarios=reactor_job.scenarios[:2], modes=("gated",))
     whole = execute(job, 5, chunk=5)
@@ -100,6 +102,7 @@ def test_rows_depend_on_the_seed_and_run_only(reactor_job):
         assert dist.bounds[0] <= v.min() and v.max() <= dist.bounds[1] and v.std() > 0
 
 
+@pytest.mark.slow
 def test_rk_step_count_is_checked_against_cvodes(reactor_job):
     M, err = check_substeps(reactor_job, 1e-6)
     assert M >= 1 and err <= 1e-6
@@ -181,7 +184,7 @@ def test_campaign_command_writes_results_summary_and_figures(cli_campaign, react
     (["--runs", "2", "--workers", "2", "--scheduler", "tcp://127.0.0.1:1"], "give one"),
 ])
 def test_bad_campaign_arguments_are_one_line(tmp_path, args, message):
-    res = _run_cli(SPECS / "numerical.yaml", *args, "--out", tmp_path / "x", timeout=120)
+    res = run_cli("campaign", SPECS / "numerical.yaml", *args, "--out", tmp_path / "x")
     assert res.returncode == 2, res.stderr
     lines = res.stderr.strip().splitlines()
     assert len(lines) == 1 and message in lines[0] and "Traceback" not in res.stderr

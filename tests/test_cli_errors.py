@@ -3,23 +3,23 @@ from __future__ import annotations
 
 import re
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
 try:
+    from .conftest import run_cli
     from .test_spec import MINIMAL, mutate
 except ImportError:  # tests/ run as plain modules, not as a package
+    from conftest import run_cli
     from test_spec import MINIMAL, mutate
 
 SPEC_LINE = re.compile(r"^[^:]+:\d+:\d+: \S+: .+, expected .+$")
 
 
 def run(tmp_path: Path, *args: str) -> subprocess.CompletedProcess:
-    """``python -m mmdesign ARGS`` in tmp_path (so a stray default output folder would show up there)."""
-    return subprocess.run([sys.executable, "-m", "mmdesign", *args], cwd=tmp_path, capture_output=True, text=True,
-                          timeout=120)
+    """``mmdesign ARGS`` in tmp_path (so a stray default output folder would show up there)."""
+    return run_cli(*args, cwd=tmp_path)
 
 
 def files(tmp_path: Path) -> set[str]:

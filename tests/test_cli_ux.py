@@ -10,7 +10,6 @@ import json
 import re
 import shutil
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -19,7 +18,7 @@ import pytest
 from mmdesign import progress
 from mmdesign.cli import build_parser
 
-from .conftest import ROOT, SPECS
+from .conftest import ROOT, SPECS, run_cli, run_module
 
 DATA = Path(__file__).resolve().parent / "data"
 TANKS = DATA / "two_tanks.yaml"
@@ -28,9 +27,7 @@ LOCATED = re.compile(r"^[^:]+:\d+:\d+: ")
 NO_WRITE = "/proc/1"  # an existing folder that nobody can write into, root included
 
 
-def _run(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "mmdesign", *map(str, args)], capture_output=True, text=True,
-                          cwd=cwd)
+_run = run_cli  # in this process; the entry point (python -m mmdesign) is tested by test_help_says_what_the_tool_does
 
 
 def _read_csv(path: Path) -> dict[str, np.ndarray]:
@@ -83,6 +80,7 @@ def tanks_design(tmp_path_factory):
 # ----------------------------------------------------------------- 1. the spec's compensation mode
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("backend", ["python", "c"])
 def test_a_gated_spec_simulated_from_the_cli_is_the_reference_gated_run_and_the_c_run_started_by_init(
         tmp_path, backend, gated_reactor):
@@ -293,6 +291,7 @@ def test_a_bad_flag_is_one_line(tmp_path):
 # ----------------------------------------------------------------- 5. --design, progress, CSV size
 
 
+@pytest.mark.slow
 def test_design_json_is_reused_by_simulate_verify_and_campaign_and_refused_for_another_spec(tmp_path, designs):
     from mmdesign.reference import simulate
 
@@ -380,7 +379,11 @@ def test_auto_runs_the_full_lmis_while_small_and_lmi_reduced_above_and_says_why(
     assert "synthesis: lmi, because read from" in summary(d)
 
 
-@pytest.mark.parametrize("path", sorted(SPECS.glob("*.yaml")) + [TANKS], ids=lambda p: p.stem)
+SMALL = ("numerical", "reactor", "two_tanks")  # the others' LMIs take seconds each: slow
+
+
+@pytest.mark.parametrize("path", [p if p.stem in SMALL else pytest.param(p, marks=pytest.mark.slow)
+                                  for p in sorted(SPECS.glob("*.yaml")) + [TANKS]], ids=lambda p: p.stem)
 def test_the_default_synthesis_certifies_the_alpha_of_lmi_on_every_shipped_spec(path):
     from mmdesign.design import design_observer
     from mmdesign.model import build_multimodel
@@ -430,7 +433,7 @@ def test_state_panels_name_their_partial_model():
 
 
 def test_help_says_what_the_tool_does():
-    res = _run("--help")
+    res = run_module("--help")
     assert res.returncode == 0 and "thin shell" not in res.stdout
     assert "fault-tolerant multimodel control" in res.stdout
 
@@ -469,6 +472,7 @@ def test_every_axis_carries_the_units_of_the_spec(tmp_path):
 # ----------------------------------------------------------------- 9. the float margin
 
 
+@pytest.mark.slow
 def test_the_tank_float_build_keeps_a_wide_margin_where_the_range_rule_failed(tmp_path):
     """A 0.75 cm fault at a 30 cm level: the float f-hat error is about kappa u |y|, so judged against
     the fault's range it exceeded the tolerance (the can-fail twin); judged against the size of the

@@ -16,7 +16,7 @@ from mmdesign.build import FLOAT_FLAGS, STRICT_FLAGS, compiled_controller
 from mmdesign.codegen import EXP_BOUND, EXP_RANGE, render
 from mmdesign.reference import simulate, simulate_with
 
-from .conftest import ROOT, SHIPPED, require_tool
+from .conftest import ROOT, SHIPPED, require_tool, run_cli
 
 
 def _gcc(args, cwd):
@@ -132,6 +132,7 @@ def test_without_the_tolerance_a_dithered_reference_never_arms_the_detector(gate
 # ------------------------------------------------------------------ --prefix
 
 
+@pytest.mark.slow
 def test_prefix_links_the_float_and_double_builds_of_one_spec_into_one_image(tmp_path):
     for prefix, precision in (("reactor_d", "double"), ("reactor_f", "float")):
         res = subprocess.run([sys.executable, "-m", "mmdesign", "generate", str(ROOT / "specs" / "reactor.yaml"),
@@ -153,7 +154,6 @@ def test_prefix_links_the_float_and_double_builds_of_one_spec_into_one_image(tmp
 
 
 def test_a_bad_prefix_is_one_line_and_exit_2(tmp_path):
-    res = subprocess.run([sys.executable, "-m", "mmdesign", "generate", str(ROOT / "specs" / "numerical.yaml"),
-                          "--prefix", "int", "--out", str(tmp_path / "x")], capture_output=True, text=True, cwd=ROOT)
+    res = run_cli("generate", ROOT / "specs" / "numerical.yaml", "--prefix", "int", "--out", tmp_path / "x", cwd=ROOT)
     assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1, res.stderr
     assert "--prefix" in res.stderr and "keyword" in res.stderr and not (tmp_path / "x").exists()

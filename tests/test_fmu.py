@@ -149,6 +149,7 @@ def test_against_the_nonlinear_reactor_plant_the_fmu_equals_the_reference(gated_
     print(f"\nFMI 2.0 FMU vs reference, identified reactor on its nonlinear plant: worst relative {worst:.3g}")
 
 
+@pytest.mark.slow
 def test_mmdesign_fmu_writes_a_verified_fmu_and_refuses_bad_arguments(tmp_path, capsys):
     out = tmp_path / "num.fmu"
     assert main(["fmu", str(SPECS / "numerical.yaml"), "--out", str(out), "--fmi", "3", "--precision", "float"]) == 0

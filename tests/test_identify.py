@@ -3,7 +3,6 @@ reactor identified from its plant section, refusals, and the identified reactor 
 from __future__ import annotations
 
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -17,14 +16,13 @@ from mmdesign.identify.record import Record, read_record, write_record
 from mmdesign.identify.settings import IdentificationSpec
 from mmdesign.model import simulate_multimodel
 
-from .conftest import ROOT, SPECS
+from .conftest import ROOT, SPECS, run_cli, run_module
 
 NOISE = 0.002
 
 
 def _run(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "mmdesign", *args], capture_output=True, text=True,
-                          cwd=cwd or ROOT)
+    return run_cli(*args, cwd=cwd or ROOT)
 
 
 def _tf(A: np.ndarray, B: np.ndarray, C: np.ndarray, z: complex) -> complex:
@@ -154,7 +152,7 @@ def test_reactor_identification_meets_the_threshold_and_is_reproducible(tmp_path
         (tmp_path / run).mkdir()
         out = tmp_path / run / "reactor_identified.yaml"
         t0 = time.perf_counter()
-        res = _run("identify", "specs/reactor_plant.yaml", "--excite", "--out", str(out))
+        res = run_module("identify", "specs/reactor_plant.yaml", "--excite", "--out", str(out), cwd=ROOT)
         elapsed = time.perf_counter() - t0
         assert res.returncode == 0, res.stderr
         outs.append(out.read_text())

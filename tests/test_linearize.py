@@ -3,7 +3,6 @@ and an offset-free plant written as a complete spec."""
 from __future__ import annotations
 
 import subprocess
-import sys
 import textwrap
 from pathlib import Path
 
@@ -15,7 +14,7 @@ from mmdesign.errors import ModelRefused
 from mmdesign.linearize import check_offsets, linearize, zoh
 from mmdesign.plant import NonlinearPlant, parse_plant
 
-from .conftest import ROOT, SPECS
+from .conftest import ROOT, SPECS, run_cli
 
 # Offset-free but nonlinear: the steady state is x1 = x2 = u at every input, so y* = G u with
 # G = 1 at every center, while the second time constant falls as the level rises.
@@ -33,7 +32,7 @@ OFFSET_FREE_PLANT = textwrap.dedent("""\
 
 
 def _run(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "mmdesign", *args], capture_output=True, text=True, cwd=ROOT)
+    return run_cli(*args, cwd=ROOT)
 
 
 def _reactor() -> NonlinearPlant:

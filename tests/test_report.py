@@ -206,6 +206,7 @@ def test_every_equation_the_c_implements_is_cited_in_the_c(designs):
                 assert numbers(files[s.file].splitlines()[s.line - 1]) or s.function is not None
 
 
+@pytest.mark.slow
 def test_report_verb_writes_the_page(tmp_path, capsys):
     from mmdesign.cli import main
 

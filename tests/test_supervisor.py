@@ -3,8 +3,6 @@ tracking kept; the criterion and transfer keys; the same supervisor in the C."""
 from __future__ import annotations
 
 import dataclasses
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -14,7 +12,7 @@ from mmdesign.reference import simulate
 from mmdesign.spec import load_spec, parse_spec
 from mmdesign.switching import CRITERIA, TRANSFERS, of_run, settled_mask
 
-from .conftest import ROOT, SPECS, require_tool
+from .conftest import ROOT, SPECS, require_tool, run_cli
 
 BUMP = 0.01  # of u_max - u_min: the largest |u_new(k) - u_old(k)| at a switch
 DOMINANT = 0.9  # share of the settled samples on argmax mu(u(k-1))
@@ -88,8 +86,7 @@ def test_unknown_transfer_is_refused():
 def test_cli_exit_2_with_one_located_line(tmp_path):
     bad = tmp_path / "bad.yaml"
     bad.write_text(_with("{criterion: activation, delta: 0.1}"))
-    r = subprocess.run([sys.executable, "-m", "mmdesign", "check", str(bad)], capture_output=True, text=True,
-                       cwd=ROOT)
+    r = run_cli("check", bad, cwd=ROOT)
     assert r.returncode == 2
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith(f"{bad}:") and "supervisor.delta" in lines[0]
@@ -122,6 +119,7 @@ def test_default_supervisor_follows_the_zones_bumpless(specs, designs, name):
         assert sw.max_bump <= BUMP * span, (sc.name, sw)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["numerical"])  # reactor: slower by design, see docs/method.md "Supervisor"
 def test_settled_tracking_no_worse_than_the_locked_in_supervisor(specs, designs, name):
     """After every reference change has settled, the default tracks at least as well as the
@@ -212,14 +210,12 @@ def assert_zones_followed(d, tr, levels: int = 3, bump: float = BUMP) -> None:
 
 
 @pytest.fixture(scope="module")
-def zones():
-    from mmdesign.pipeline import design
-
-    return design(load_spec(SPECS / "zones.yaml"))
+def zones(design_of):
+    return design_of("zones")
 
 
-def test_zones_spec_spreads_the_gains_tenfold(zones):
-    gains = [float(m.C @ np.linalg.solve(np.eye(m.n) - m.A, m.B)) for m in zones.spec.partial_models]
+def test_zones_spec_spreads_the_gains_tenfold():
+    gains = [float(m.C @ np.linalg.solve(np.eye(m.n) - m.A, m.B)) for m in load_spec(SPECS / "zones.yaml").partial_models]
     assert max(gains) / min(gains) >= 10.0
 
 
@@ -229,6 +225,7 @@ def test_zones_every_zone_tracked_and_switches_bumpless(zones):
     assert set(np.unique(tr.active)) == {0, 1, 2}
 
 
+@pytest.mark.slow
 def test_zones_one_fixed_controller_fails_somewhere(specs, zones):
     """The supervisor it replaces stays on controller 0, which is 25 times too aggressive in the high-gain
     zone: a zone is not tracked to 1%, or u cycles over more than 1% of its range."""
@@ -283,6 +280,7 @@ def test_random_zone_plants_are_followed(seed):
     assert_zones_followed(d, simulate(d, d.spec.scenarios[0]))
 
 
+@pytest.mark.slow
 def test_zones_on_a_perturbed_plant(zones):
     """The plant's poles moved by +-0.01 and its DC gains off by +11% / -25% / +16%: the controller still
     follows the zones (as many switches as on its own plant) and tracks every one of them offset-free; the

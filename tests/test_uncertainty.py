@@ -1,8 +1,6 @@
 """plant.uncertainty: the distributions, their located problems, and plants drawn from them."""
 from __future__ import annotations
 
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -11,7 +9,7 @@ from mmdesign.errors import SpecError
 from mmdesign.plant import NonlinearPlant, parse_plant
 from mmdesign.uncertainty import Normal, Uniform, draw_plant, parameter_values
 
-from .conftest import SPECS
+from .conftest import SPECS, run_cli
 from .test_plant import SMALL, _line_of
 
 UNCERTAIN = SMALL.replace("  input: u\n", "  uncertainty:\n    tau: [80.0, 120.0]\n"
@@ -110,7 +108,7 @@ def test_check_reports_one_line_and_exit_2(tmp_path):
     spec = (SPECS / "reactor_plant.yaml").read_text().replace("Qr_ref: [10.0, 25.0]", "Qr_ref: [25.0, 10.0]")
     path = tmp_path / "bad.yaml"
     path.write_text(spec)
-    res = subprocess.run([sys.executable, "-m", "mmdesign", "check", str(path)], capture_output=True, text=True)
+    res = run_cli("check", path)
     assert res.returncode == 2
     lines = res.stderr.strip().splitlines()
     assert len(lines) == 1 and "Traceback" not in res.stderr
