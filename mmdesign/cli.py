@@ -482,6 +482,15 @@ def build_parser() -> argparse.ArgumentParser:
         c.add_argument("--force", action="store_true",
                        help="accept a gated design whose detector cannot detect its own scenarios' faults")
 
+    def reuse_args(c: argparse.ArgumentParser, many: bool = False) -> None:
+        """--design and --force: the verbs that take a design, or make one."""
+        design_arg(c, many)
+        force_arg(c)
+
+    def plant_arg(c: argparse.ArgumentParser) -> None:
+        _path(c, "--plant", kind="input", metavar="PLANT_SPEC.yaml",
+              help="run against the plant: section of this spec instead of the multimodel")
+
     c = verb("check", help="validate a spec; warn about what the tool can tell is wrong")
     c.add_argument("spec")
     c.add_argument("--strict", action="store_true", help="warnings are errors (exit 2)")
@@ -505,10 +514,8 @@ def build_parser() -> argparse.ArgumentParser:
     _path(c, "--plot", kind="output", metavar="FILE.png")
     c.add_argument("--backend", choices=("python", "c"), default="python",
                    help="controller that runs: the Python reference or the generated C")
-    _path(c, "--plant", kind="input", metavar="PLANT_SPEC.yaml",
-          help="run against the plant: section of this spec instead of the multimodel")
-    design_arg(c)
-    force_arg(c)
+    plant_arg(c)
+    reuse_args(c)
     c.set_defaults(func=cmd_simulate)
     c = verb("generate", help="design, render, compile and verify C into DIR")
     c.add_argument("spec")
@@ -537,8 +544,7 @@ def build_parser() -> argparse.ArgumentParser:
     _path(c, "--plant", kind="input", metavar="PLANT_SPEC.yaml",
           help="run every listed spec's off/always/gated campaign against the plant: section of this spec "
                "(a spec that has its own plant: section runs against it by default)")
-    design_arg(c, many=True)
-    force_arg(c)
+    reuse_args(c, many=True)
     c.add_argument("--runs", type=int, metavar="N", help="Monte Carlo: drawn plants and noise seeds per scenario and mode")
     c.add_argument("--seed", type=int, default=0, metavar="S", help="Monte Carlo: the campaign's seed (default 0)")
     c.add_argument("--modes", nargs="+", metavar="MODE", help="Monte Carlo: some of off, always, gated (default all)")
@@ -555,12 +561,10 @@ def build_parser() -> argparse.ArgumentParser:
     c = verb("verify", help="C against the Python reference on every scenario (exit 4 on mismatch)")
     c.add_argument("spec")
     c.add_argument("--precision", choices=("double", "float"), help="override the spec's precision")
-    _path(c, "--plant", kind="input", metavar="PLANT_SPEC.yaml",
-          help="run against the plant: section of this spec instead of the multimodel")
+    plant_arg(c)
     _path(c, "--junit", kind="report", metavar="FILE.xml",
           help="also write JUnit XML for CI: one test case <spec>.<scenario>.<mode> per run")
-    design_arg(c)
-    force_arg(c)
+    reuse_args(c)
     c.set_defaults(func=cmd_verify)
     c = verb("identify", help="fit the partial models by output error; write a complete spec "
                               "(exit 3 if the model is refused)")
@@ -589,8 +593,7 @@ def build_parser() -> argparse.ArgumentParser:
     _path(c, "--out", kind="report", metavar="FILE.html", help="default generated/<name>/report.html")
     _path(c, "--firmware", kind="input", metavar="FILE.json",
           help="flash, RAM and stack measured by make firmware (docs/firmware.json)")
-    design_arg(c)
-    force_arg(c)
+    reuse_args(c)
     c.set_defaults(func=cmd_report)
     return p
 

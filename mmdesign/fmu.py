@@ -69,7 +69,7 @@ def _variables(d: Design) -> list[dict]:
     out = []
     for i, (name, vr, t2, t3, causality, unit, text) in enumerate(VARIABLES, 1):
         v = {"index": i, "name": name, "vr": vr, "fmi2_type": t2, "fmi3_type": t3, "causality": causality,
-             "description": text, "unit": getattr(units, unit) if unit and units.is_given(unit) and t2 == "Real" else "",
+             "description": text, "unit": (units.given_unit(unit) or "") if unit and t2 == "Real" else "",
              "start": None, "min": None, "max": None, "initial": None, "variability": "discrete"}
         if causality == "input":
             v["start"] = "0.0"

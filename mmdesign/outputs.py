@@ -77,12 +77,8 @@ def check_input_file(value: str, flag: str) -> Path:
     return path
 
 
-def check_output_file(value: str, flag: str, make_parents: bool = False) -> Path:
-    """A file that can be written: not a folder, in an existing folder that can be written (with
-    ``make_parents``, the nearest existing ancestor must be a writable folder)."""
-    path = Path(value)
-    if value.endswith(("/", os.sep)) or path.is_dir():
-        raise UsageError(f"{flag}: {value} is a folder, expected a file name")
+def _existing_parent(path: Path, value: str, flag: str, make_parents: bool) -> Path:
+    """The folder ``path`` is written into; with ``make_parents``, its nearest existing ancestor."""
     parent = path.parent
     while make_parents and not parent.exists() and parent != parent.parent:
         parent = parent.parent
@@ -90,6 +86,16 @@ def check_output_file(value: str, flag: str, make_parents: bool = False) -> Path
         raise UsageError(f"{flag}: the folder {parent} of {value} does not exist, expected an existing folder")
     if not parent.is_dir():
         raise UsageError(f"{flag}: {parent} (in {value}) is a file, expected a folder")
+    return parent
+
+
+def check_output_file(value: str, flag: str, make_parents: bool = False) -> Path:
+    """A file that can be written: not a folder, in an existing folder that can be written (with
+    ``make_parents``, the nearest existing ancestor must be a writable folder)."""
+    path = Path(value)
+    if value.endswith(("/", os.sep)) or path.is_dir():
+        raise UsageError(f"{flag}: {value} is a folder, expected a file name")
+    parent = _existing_parent(path, value, flag, make_parents)
     if not _writable_folder(parent) or (path.exists() and not os.access(path, os.W_OK)):
         raise UsageError(f"{flag}: {value} cannot be written (no write permission), expected a writable path")
     return path
@@ -101,13 +107,7 @@ def check_output_dir(value: str, flag: str, make_parents: bool = False) -> Path:
     path = Path(value)
     if path.exists() and not path.is_dir():
         raise UsageError(f"{flag}: {value} is a file, expected a folder")
-    parent = path.parent
-    while make_parents and not parent.exists() and parent != parent.parent:
-        parent = parent.parent
-    if not parent.exists():
-        raise UsageError(f"{flag}: the folder {parent} of {value} does not exist, expected an existing folder")
-    if not parent.is_dir():
-        raise UsageError(f"{flag}: {parent} (in {value}) is a file, expected a folder")
+    parent = _existing_parent(path, value, flag, make_parents)
     # the new folder is filled beside the old one and swapped in: the parent must be writable
     if not _writable_folder(parent):
         raise UsageError(f"{flag}: {value} cannot be written (no write permission in {parent}), "

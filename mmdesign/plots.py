@@ -13,6 +13,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from .reference import Trajectory
+from .spec import Units
 
 
 def state_labels(models: Sequence) -> list[str]:
@@ -28,16 +29,13 @@ def state_labels(models: Sequence) -> list[str]:
 def axis_labels(spec=None) -> dict[str, str]:
     """The axis labels of the plots, with the units of the spec's ``units:`` mapping where it gives
     them (a unit it does not give is left out rather than guessed)."""
-    units = getattr(spec, "units", None)
-
-    def unit(key: str) -> str:
-        return f" [{getattr(units, key)}]" if units is not None and units.is_given(key) else ""
-
+    units = getattr(spec, "units", None) or Units()
     F = getattr(spec, "F", 1.0)
-    fault = f"sensor fault f{unit('y')}" if F == 1.0 else f"sensor fault f (F f{unit('y')}, F = {F:g})"
-    time_unit = f" {units.time}" if units is not None and units.is_given("time") else ""
+    fault = units.label("sensor fault f", "y") if F == 1.0 \
+        else f"sensor fault f ({units.label('F f', 'y')}, F = {F:g})"
+    time_unit = f" {units.time}" if units.is_given("time") else ""
     T = f", T = {spec.sampling_time:g}{time_unit}" if spec is not None else ""
-    return {"y": f"output y{unit('y')}", "u": f"input u{unit('u')}", "f": fault,
+    return {"y": units.label("output y", "y"), "u": units.label("input u", "u"), "f": fault,
             "k": f"sample k{T}", "active": "active controller", "detected": "fault detected (0/1)",
             "state": " (units of the model's state)"}
 

@@ -36,8 +36,7 @@ from .verify import VerifyReport, verify_design
 
 def units(d: Design) -> dict[str, str | None]:
     """The spec's ``units:`` (u, y, time); None where it gives none."""
-    u = d.spec.units
-    return {k: getattr(u, k) if u.is_given(k) else None for k in UNIT_KEYS}
+    return {k: d.spec.units.given_unit(k) for k in UNIT_KEYS}
 
 
 def model_names(d: Design) -> list[str]:

@@ -193,6 +193,20 @@ class Units:
         """Whether the spec gives the unit of ``key`` ('u', 'y' or 'time')."""
         return key in self.given
 
+    def given_unit(self, key: str) -> str | None:
+        """The unit the spec gives for ``key`` ('u', 'y' or 'time'); None where it gives none."""
+        return getattr(self, key) if key in self.given else None
+
+    def label(self, what: str, key: str) -> str:
+        """``what [unit of key]``, or ``what`` alone where the spec gives none (:func:`unit_label`)."""
+        return unit_label(what, self.given_unit(key))
+
+
+def unit_label(what: str, unit: str | None) -> str:
+    """An axis label: ``what [unit]``, or ``what`` alone where no unit is given (None). Every plot
+    (closed-loop runs, identification, the design report's figures) labels its axes with it."""
+    return f"{what} [{unit}]" if unit else what
+
 
 @dataclass(frozen=True)
 class Spec:

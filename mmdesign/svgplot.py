@@ -15,6 +15,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from .spec import unit_label as label  # noqa: E402
+
 STYLE = {"svg.hashsalt": "mmdesign", "svg.fonttype": "none", "font.size": 9, "axes.grid": True,
          "grid.alpha": 0.3}
 
@@ -28,10 +30,6 @@ def to_svg(fig) -> str:
     text = buf.getvalue()
     text = re.sub(r"\s*<metadata>.*?</metadata>", "", text, flags=re.S)  # RDF about the file, not the figure
     return text[text.index("<svg"):]
-
-
-def label(what: str, unit: str | None) -> str:
-    return f"{what} [{unit}]" if unit else what
 
 
 def activation_figure(u: np.ndarray, mu: np.ndarray, names: Sequence[str], u_unit: str | None) -> str:

@@ -25,7 +25,12 @@ SOLVERS = {"lmi": solve_lmi, "structured": solve_structured, "lmi_reduced": solv
 
 @dataclass(frozen=True)
 class Design:
-    """Everything the reference and the code generator need, certified."""
+    """Everything the reference and the code generator need, certified.
+
+    ``mm`` is the multimodel (1)-(3) of ``spec``; ``bank`` the controller gains K_i of (6), one per
+    partial model; ``observer`` the UIMO gains of Theorem 1 and (25); ``certificate`` the figures the
+    numpy check of (23) found; ``detector`` the gated compensation's calibration (None otherwise).
+    """
 
     spec: Spec
     mm: Multimodel

@@ -72,25 +72,26 @@ def fit_figure(ident: Identified, title: str, T: float, units: Units | None = No
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    def unit(key: str) -> str:
-        return f" [{getattr(units, key)}]" if units is not None and units.is_given(key) else ""
+    def label(what: str, key: str) -> str:
+        return units.label(what, key) if units is not None else what
 
     k = np.arange(ident.record.steps)
-    if units is not None and units.is_given("time") and units.time == "s":
+    time_unit = units.given_unit("time") if units is not None else None
+    if time_unit == "s":
         t, t_label = k * T / 3600.0, "time [h]"
     else:
-        t, t_label = k * T, f"time{unit('time')}" if unit("time") else f"time (k T, T = {T:g})"
+        t, t_label = k * T, label("time", "time") if time_unit else f"time (k T, T = {T:g})"
     fig, ax = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
     ax[0].plot(t, ident.record.y, lw=0.6, label="measured")
     ax[0].plot(t, ident.y_model, lw=1.0, label="multimodel (output error)")
-    ax[0].set_ylabel(f"output y{unit('y')}")
+    ax[0].set_ylabel(label("output y", "y"))
     ax[0].legend(fontsize=7)
     ax[1].plot(t, ident.record.y - ident.y_model, lw=0.7)
-    ax[1].set_ylabel(f"y - y_MM{unit('y')}")
+    ax[1].set_ylabel(label("y - y_MM", "y"))
     ax[2].step(t, ident.record.u, where="post", lw=0.8)
     for c in ident.centers:
         ax[2].axhline(c, color="k", lw=0.5, ls=":")
-    ax[2].set_ylabel(f"input u{unit('u')} (centers dotted)")
+    ax[2].set_ylabel(label("input u", "u") + " (centers dotted)")
     ax[2].set_xlabel(t_label)
     for a in ax:
         a.axvspan(t[ident.n_train], t[-1], color="0.9", zorder=-1)

@@ -12,7 +12,7 @@ import keyword
 import math
 import re
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Iterator
 
 import casadi as ca
 import numpy as np
@@ -95,6 +95,15 @@ class PlantReader(Checker):
         taken[name] = f"a {kind}"
         return True
 
+    def named(self, section: tuple[Any, ...], entries: Any, taken: dict[str, str],
+              kind: str) -> Iterator[tuple[str, tuple[Any, ...]]]:
+        """The entries of the mapping ``entries`` at ``section`` whose names :meth:`name` accepts,
+        each with its path, in order (a refused name is reported and skipped)."""
+        for key in entries or {}:
+            path = section + (key,)
+            if self.name(path, key, taken, kind):
+                yield key, path
+
     def expression(self, path: tuple[Any, ...], names: dict[str, ca.SX], what: str) -> tuple[str, ca.SX] | None:
         """Parse the expression at ``path``: a number or a string. A problem is located at its column."""
         value = self.get(path)
@@ -150,10 +159,7 @@ def _read(r: PlantReader, base: tuple[str, ...]) -> NonlinearPlantSpec | None:
     parameters: list[tuple[str, float]] = []
     parameter_texts: list[tuple[str, str]] = []
     pd = r.mapping(base + ("parameters",), "a mapping name: value", empty_ok=True)
-    for key in (pd or {}):
-        p = base + ("parameters", key)
-        if not r.name(p, key, taken, "parameter"):
-            continue
+    for key, p in r.named(base + ("parameters",), pd, taken, "parameter"):
         got = r.expression(p, names, "a number or an expression of earlier parameters")
         if got is None:
             names[key] = broken[key] = ca.SX.sym(key)  # reported once, not again at each use
@@ -182,10 +188,7 @@ def _read(r: PlantReader, base: tuple[str, ...]) -> NonlinearPlantSpec | None:
     if sd is not None and len(sd) > MAX_PLANT_STATES:
         r.fail(base + ("states",), f"has {len(sd)} states, beyond the limit", f"at most {MAX_PLANT_STATES} states")
         sd = None
-    for key in (sd or {}):
-        p = base + ("states", key)
-        if not r.name(p, key, taken, "state"):
-            continue
+    for key, p in r.named(base + ("states",), sd, taken, "state"):
         x0 = r.number(p, what="the state's initial value, a finite number (in the plant's units)")
         if x0 is not None:
             states.append((key, x0))
@@ -205,10 +208,7 @@ def _read(r: PlantReader, base: tuple[str, ...]) -> NonlinearPlantSpec | None:
     # definitions, in order
     definitions: list[tuple[str, str]] = []
     dd = r.mapping(base + ("definitions",), "a mapping name: expression, evaluated in order", empty_ok=True)
-    for key in (dd or {}):
-        p = base + ("definitions", key)
-        if not r.name(p, key, taken, "definition"):
-            continue
+    for key, p in r.named(base + ("definitions",), dd, taken, "definition"):
         got = r.expression(p, names, "an expression of parameters, states, the input and earlier definitions")
         if got is not None:
             definitions.append((key, got[0]))
