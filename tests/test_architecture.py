@@ -15,11 +15,14 @@ The checker is run on a synthetic package too, so that it is shown to find what 
 from __future__ import annotations
 
 import ast
+import re
+import shutil
+import subprocess
 from pathlib import Path
 
 import pytest
 
-from .conftest import ROOT
+from .conftest import ROOT, require_tool
 
 PACKAGE = ROOT / "mmdesign"
 
@@ -222,3 +225,71 @@ def test_checker_finds_an_injected_private_import(tmp_path):
     files["c.py"] = "_hidden = 1\n\ndef g():\n    return 1\n"
     _, private = import_graph(_package(tmp_path, files))
     assert private == ["pkg.a imports _hidden from pkg.c (pkg/a.py:2)"]
+
+
+# --------------------------------------------------------------------------- the README's layout
+
+STAGES = ("spec", "model", "design/", "reference", "calibrate", "codegen", "build", "verify")
+
+
+def layout_section(readme: str) -> str:
+    """The text of the README's ``## Layout`` section, up to the next ``## `` heading."""
+    start = readme.index("\n## Layout\n")
+    end = readme.find("\n## ", start + 1)
+    return readme[start:end if end >= 0 else None]
+
+
+def layout_problems(section: str, package_dir: Path, folders: list[str]) -> list[str]:
+    """What the layout section does not say: a module of ``package_dir`` that no row names (a module
+    of a subpackage in the row of its folder), a top-level folder of the repository the text leaves
+    out, or pipeline stages out of order."""
+    rows = [line for line in section.splitlines() if line.startswith("| `")]
+    names = [set(re.findall(r"`([^`]+)`", row.split(" | ")[0])) for row in rows]  # the "where" column
+    mentioned = [set(re.findall(r"`([^`]+)`", row)) for row in rows]  # a subpackage's row names its modules
+    problems = []
+    for path in sorted(package_dir.rglob("*")):
+        rel = path.relative_to(package_dir)
+        if path.suffix not in (".py", ".json") or "__pycache__" in rel.parts:
+            continue
+        if len(rel.parts) == 1:
+            ok = any(rel.name in n for n in names)
+        else:
+            folder = rel.parts[0] + "/"
+            ok = any(folder in n and (rel.name == "__init__.py" or rel.name in m) for n, m in zip(names, mentioned))
+        if not ok:
+            problems.append(f"{rel} is not in the README's layout")
+    for folder in folders:
+        if f"`{folder}/" not in section:
+            problems.append(f"the folder {folder}/ is not in the README's layout")
+    order = [next((i for i, n in enumerate(names) if stage in n or stage + ".py" in n), -1) for stage in STAGES]
+    if -1 in order or order != sorted(order):
+        problems.append("the stages are not in pipeline order: "
+                        + ", ".join(f"{s} row {i}" for s, i in zip(STAGES, order)))
+    return problems
+
+
+def _tracked_folders() -> list[str]:
+    """The repository's top-level folders that git tracks, but the package itself (the table)."""
+    require_tool("git")
+    files = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True, check=True).stdout
+    return sorted({f.split("/")[0] for f in files.splitlines() if "/" in f} - {"mmdesign"})
+
+
+def test_the_readme_layout_names_every_module_and_folder_in_pipeline_order():
+    section = layout_section((ROOT / "README.md").read_text(encoding="utf-8"))
+    assert layout_problems(section, PACKAGE, _tracked_folders()) == []
+
+
+def test_the_layout_check_finds_a_missing_module_a_missing_folder_and_stages_out_of_order(tmp_path):
+    section = layout_section((ROOT / "README.md").read_text(encoding="utf-8"))
+    pkg = tmp_path / "mmdesign"
+    shutil.copytree(PACKAGE, pkg, ignore=shutil.ignore_patterns("__pycache__"))
+    (pkg / "newstage.py").write_text('"""A module nobody listed."""\n')
+    (pkg / "design" / "newsolver.py").write_text('"""Listed nowhere in the design/ row."""\n')
+    problems = layout_problems(section, pkg, ["docs", "nowhere"])
+    assert problems == ["design/newsolver.py is not in the README's layout",
+                        "newstage.py is not in the README's layout", "the folder nowhere/ is not in the README's layout"]
+    rows = section.splitlines()
+    i, j = (next(k for k, r in enumerate(rows) if r.startswith(f"| `{m}.py`")) for m in ("codegen", "verify"))
+    rows[i], rows[j] = rows[j], rows[i]
+    assert layout_problems("\n".join(rows), PACKAGE, [])[0].startswith("the stages are not in pipeline order")
