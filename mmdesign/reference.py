@@ -141,7 +141,8 @@ def controller_step(d: Design) -> ca.Function:
     xhat = ca.vertcat(z[:n], z[n] - float(d.observer.Ebar[-1]) * y)
     f_hat = xhat[n]
 
-    # 2. the regulated output, eqs. (47)-(49): ftc = 1 always, 0 off, 2 gated by the detector
+    # 2. detector and regulated output, eqs. (47)-(49): y(k) - F f-hat(k) with compensation (ftc = 1),
+    #    y(k) without (0), y(k) - F (f-hat(k) - b_s) while the detector reports a fault (2, gated)
     det_next, detected, comp = step_detector(d.detector, s[lay.det:lay.det + STATE_SIZE], f_hat, yc)
     correction = ca.if_else(ftc == 2, comp, ca.if_else(ftc == 1, f_hat, 0.0))
     y_tilde = y - F * correction
@@ -153,7 +154,8 @@ def controller_step(d: Design) -> ca.Function:
     # 4. local laws, eq. (46)
     u_i = _laws(d, xhat, e_new)
 
-    # 5. supervisor
+    # 5. supervisor: the candidate has the smallest J_i(k-1); then anti-windup by conditional
+    #    integration, u(k) = sat(u_active(k)) (52), and the transfer of the integrators
     mu_prev = activations(u_prev, mm.centers, mm.sigma)
     sel = _supervisor(d, J_prev, s[lay.active], s[lay.since], mu_prev, u_i)
     u_held = sel.u + sel.k_e * delta_e  # the applied law with e(k) = e(k-1)
@@ -173,7 +175,7 @@ def controller_step(d: Design) -> ca.Function:
     # 7. criteria
     S_next, J_next = _criteria(d, s[lay.S], mu_now, c, u, u_law, y_tilde, yc)
 
-    # 8. observer update, factored eq. (25)
+    # 8. observer update, eqs. (14), (25) factored: z(k+1) = P(k+1) w + K-bar (y(k) - C-bar(k) x-hat(k))
     z_next = _observer_update(d, xhat, w, c, cw, mu_prev, mu_now, y)
 
     s_next = ca.vertcat(z_next, *e_next, u, f_hat, sel.active, sel.since, S_next, J_next, det_next)
@@ -181,6 +183,8 @@ def controller_step(d: Design) -> ca.Function:
     held_e = ca.logic_or(windup, saturated) if d.spec.supervisor.transfer == "bumpless" else windup
     status = saturated * STATUS_SATURATED + held_e * STATUS_INTEGRATOR_HELD
 
+    # 0. check the inputs (the C does it first and returns): a y(k) or y_c(k) that is NaN, infinite or
+    #    beyond the input limit holds u(k) = u(k-1) and leaves the state unchanged
     valid = ca.logic_and(ca.fabs(y) <= ctrl.input_limit, ca.fabs(yc) <= ctrl.input_limit)  # false for NaN
     held = lambda a, b: ca.if_else(valid, a, b)  # noqa: E731
     outs = [held(s_next, s), held(u, u_prev), held(f_hat, s[lay.f_hat]), held(sel.active, s[lay.active]),
