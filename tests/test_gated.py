@@ -14,7 +14,8 @@ from mmdesign.spec import load_spec
 
 from .conftest import ROOT, SPECS
 
-pytestmark = pytest.mark.slow  # designs the identified reactor and runs its campaign on the nonlinear plant
+# Slow but the calibration replay: the campaign on the nonlinear plant, 2e5 CUSUM samples, QEMU. The
+# replay runs on the identified reactor's design, which the fast subset shares (conftest gated_reactor).
 
 CASES = plant_cases(load_spec(SPECS / "reactor_identified.yaml"))  # the spec's campaign scenarios
 SENSOR_CASES = [sc.name for sc in CASES if sc.fault is not None]
@@ -23,6 +24,7 @@ AFTER_FAULT = [name for name, a, b in phases(load_spec(SPECS / "reactor_identifi
                if b > FAULT_START]  # hold (contains it) and cooling
 
 
+@pytest.mark.slow
 def test_no_fault_gated_raises_no_alarm_and_tracks_as_off(plant_campaign):
     g, off = plant_campaign[("no_fault", "gated")], plant_campaign[("no_fault", "off")]
     assert g.false_alarms == 0
@@ -32,6 +34,7 @@ def test_no_fault_gated_raises_no_alarm_and_tracks_as_off(plant_campaign):
     assert plant_campaign[("no_fault", "always")].rms["hold"] > g.rms["hold"] + 0.2
 
 
+@pytest.mark.slow
 def test_sensor_step_detected_within_10_samples_and_compensated(plant_campaign):
     g, off = plant_campaign[("sensor_step", "gated")], plant_campaign[("sensor_step", "off")]
     print(f"+3 K step: delay {g.delay}, RMS after the fault gated {g.rms_fault:.3f} K, off {off.rms_fault:.3f} K")
@@ -40,6 +43,7 @@ def test_sensor_step_detected_within_10_samples_and_compensated(plant_campaign):
     assert off.rms_fault >= 2.0
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case", SENSOR_CASES)
 def test_gated_beats_off_in_every_phase_after_a_sensor_fault(plant_campaign, case):
     g, off = plant_campaign[(case, "gated")], plant_campaign[(case, "off")]
@@ -48,6 +52,7 @@ def test_gated_beats_off_in_every_phase_after_a_sensor_fault(plant_campaign, cas
         assert g.rms[phase] < off.rms[phase], (case, phase, g.rms[phase], off.rms[phase])
 
 
+@pytest.mark.slow
 def test_without_sensor_fault_gated_tracks_like_off_except_the_documented_heat_loss(plant_campaign):
     method = (ROOT / "docs" / "method.md").read_text()
     for case in [sc.name for sc in CASES if sc.fault is None]:
@@ -60,6 +65,7 @@ def test_without_sensor_fault_gated_tracks_like_off_except_the_documented_heat_l
         assert "heat loss looks like a sensor drift" in method
 
 
+@pytest.mark.slow
 def test_where_always_beats_gated_the_table_shows_it_and_method_says_why(plant_campaign):
     campaign = (ROOT / "docs" / "campaign.md").read_text()
     method = (ROOT / "docs" / "method.md").read_text()
@@ -84,6 +90,7 @@ def test_calibration_replay_of_the_detector_is_the_closed_loop_detector(gated_re
     assert np.array_equal(detected, tr.detected)
 
 
+@pytest.mark.slow
 def test_cusum_threshold_meets_the_false_alarm_rate_on_gaussian_noise():
     """Siegmund's threshold, checked by simulation: 2e5 samples of N(0, 1) at a rate of 1e-3."""
     rng = np.random.default_rng(0)
@@ -105,6 +112,7 @@ def test_cusum_threshold_meets_the_false_alarm_rate_on_gaussian_noise():
     assert alarms in (0, 1)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("precision", ["double", "float"])
 def test_gated_detector_on_the_cortex_m4f_matches_the_reference(gated_reactor, tmp_path, precision):
     """PIL under QEMU of the identified reactor, whose controller starts in gated mode: the

@@ -17,8 +17,7 @@ from mmdesign.verify import TOLERANCE, verify_design
 from .conftest import SHIPPED, require_tool
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("name", SHIPPED)
+@pytest.mark.parametrize("name", SHIPPED)  # fast: the designs and libraries are the session's (conftest)
 def test_shipped_specs_verify(designs, libs, name):
     report = verify_design(designs[name], libs[name])
     print(report.text())
