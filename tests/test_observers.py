@@ -16,7 +16,7 @@ import pytest
 from mmdesign.errors import SpecError
 from mmdesign.spec import parse_spec
 
-from .conftest import ROOT, require_tool
+from .conftest import ROOT, require_tool, run_cli
 from .test_spec import MINIMAL, mutate
 
 KINDS = ("uimo", "pimo", "filtered")
@@ -48,11 +48,9 @@ def test_kind_and_its_keys_are_read():
 
 
 def test_unknown_kind_exits_2_with_the_line(tmp_path):
-    import subprocess
-
     path = tmp_path / "s.yaml"
     path.write_text(mutate("observer:\n  decay_rate: 0.1\n", "observer: {decay_rate: 0.1, kind: kalman}\n"))
-    r = subprocess.run([sys.executable, "-m", "mmdesign", "check", str(path)], capture_output=True, text=True)
+    r = run_cli("check", path)
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and f"{path}:16:" in r.stderr, r.stderr
     assert "Traceback" not in r.stderr
 

@@ -219,6 +219,7 @@ def test_zones_spec_spreads_the_gains_tenfold():
     assert max(gains) / min(gains) >= 10.0
 
 
+@pytest.mark.slow
 def test_zones_every_zone_tracked_and_switches_bumpless(zones):
     tr = simulate(zones, zones.spec.scenario("staircase"))
     assert_zones_followed(zones, tr)

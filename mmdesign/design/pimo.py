@@ -28,26 +28,13 @@ the generated step changes; docs/method.md ("Observer kinds") records the choice
 """
 from __future__ import annotations
 
-import warnings
-
 import numpy as np
 
 from ..model import Multimodel
-from .uimo import KAPPA, MIN_MARGIN, ObserverGains, SolverFailure
+from .uimo import KAPPA, MIN_MARGIN, ObserverGains, SolverFailure, largest_margin, solve_with_clarabel
 
 PI_KINDS = ("pimo", "filtered")  # observer kinds of this module: E-bar = 0
 
-
-
-def _solve(prob, alpha: float) -> None:
-    import cvxpy as cp
-
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            prob.solve(solver=cp.CLARABEL)
-    except (cp.error.SolverError, ArithmeticError, ValueError) as exc:
-        raise SolverFailure(f"Clarabel failed at alpha = {alpha:g} ({str(exc).splitlines()[0][:200]})") from None
 
 
 def _gains(mm: Multimodel, alpha: float, X: np.ndarray, W: np.ndarray, kind: str, margin: float) -> ObserverGains:
@@ -70,13 +57,8 @@ def solve_pimo(mm: Multimodel, alpha: float) -> ObserverGains | None:
         M = X @ mm.Abar - W @ Cj.reshape(1, -1)
         Z = cp.bmat([[(1 - 2 * alpha) * X, M.T], [M, X]])
         cons.append(0.5 * (Z + Z.T) >> t * np.eye(2 * N1))
-    prob = cp.Problem(cp.Maximize(t), cons)
-    _solve(prob, alpha)
-    if X.value is None or t.value is None or not np.isfinite(t.value):
-        raise SolverFailure(f"Clarabel returned no solution at alpha = {alpha:g} (status {prob.status})")
-    if t.value < MIN_MARGIN:
-        return None
-    return _gains(mm, alpha, X.value, W.value[:, 0], "pimo", float(t.value))
+    margin = largest_margin(cons, t, X, alpha)
+    return None if margin is None else _gains(mm, alpha, X.value, W.value[:, 0], "pimo", margin)
 
 
 def solve_filtered(mm: Multimodel, alpha: float, variation: float | None = None) -> ObserverGains | None:
@@ -106,7 +88,7 @@ def solve_filtered(mm: Multimodel, alpha: float, variation: float | None = None)
     if Bd is not None:  # a process disturbance w, e(k+1) = ... + B-bar_d w: + B-bar_d' X B-bar_d
         cost = cost + cp.trace(X @ np.outer(Bd, Bd))
     prob = cp.Problem(cp.Minimize(cost), cons)
-    _solve(prob, alpha)
+    solve_with_clarabel(prob, alpha)
     if prob.status in ("infeasible", "infeasible_inaccurate"):
         return None
     if X.value is None or gamma.value is None or not np.isfinite(gamma.value[0, 0]):

@@ -56,6 +56,31 @@ def ebar_from_rank_condition(mm: Multimodel) -> np.ndarray:
     return -mm.Tbar / CT
 
 
+def solve_with_clarabel(prob, alpha: float) -> None:
+    """Solve the cvxpy problem ``prob`` (the LMIs at decay rate ``alpha``) with Clarabel; a solver
+    exception is a :class:`SolverFailure` that names alpha. Its result is not trusted: the caller checks it."""
+    import cvxpy as cp
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            prob.solve(solver=cp.CLARABEL)
+    except (cp.error.SolverError, ArithmeticError, ValueError) as exc:
+        raise SolverFailure(f"Clarabel failed at alpha = {alpha:g} ({str(exc).splitlines()[0][:200]})") from None
+
+
+def largest_margin(cons: list, t, X, alpha: float) -> float | None:
+    """Maximise the margin ``t`` of the LMIs ``cons`` in ``X`` (and the other variables) at decay rate
+    ``alpha``; None when it stays below MIN_MARGIN (infeasible there). No solution is a SolverFailure."""
+    import cvxpy as cp
+
+    prob = cp.Problem(cp.Maximize(t), cons)
+    solve_with_clarabel(prob, alpha)
+    if X.value is None or t.value is None or not np.isfinite(t.value):
+        raise SolverFailure(f"Clarabel returned no solution at alpha = {alpha:g} (status {prob.status})")
+    return None if t.value < MIN_MARGIN else float(t.value)
+
+
 def solve_lmi(mm: Multimodel, alpha: float) -> ObserverGains | None:
     """Solve (23)-(24) in X, S, W for one alpha; None when no positive margin exists."""
     import cvxpy as cp
@@ -76,23 +101,15 @@ def solve_lmi(mm: Multimodel, alpha: float) -> ObserverGains | None:
             M = X @ Abar + S @ (Ci.reshape(1, -1) @ Abar) - W @ Cj.reshape(1, -1)  # M_ij (NOTES: Z_ij^T)
             Z = cp.bmat([[(1 - 2 * alpha) * X, M.T], [M, X]])  # eq. (23)
             cons.append(0.5 * (Z + Z.T) >> t * np.eye(2 * N1))
-    prob = cp.Problem(cp.Maximize(t), cons)
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            prob.solve(solver=cp.CLARABEL)
-    except (cp.error.SolverError, ArithmeticError, ValueError) as exc:
-        raise SolverFailure(f"Clarabel failed at alpha = {alpha:g} ({str(exc).splitlines()[0][:200]})") from None
-    if X.value is None or t.value is None or not np.isfinite(t.value):
-        raise SolverFailure(f"Clarabel returned no solution at alpha = {alpha:g} (status {prob.status})")
-    if t.value < MIN_MARGIN:
+    margin = largest_margin(cons, t, X, alpha)
+    if margin is None:
         return None
     Xv = 0.5 * (X.value + X.value.T)
     E = ebar_from_rank_condition(mm)
     # (24) fixes S = X E exactly; the solver's S agrees to its tolerance and is replaced by it.
     Sv = Xv @ E
     Wv = W.value[:, 0]
-    return ObserverGains(alpha, Xv, Sv, Wv, np.linalg.solve(Xv, Wv), E, "lmi", float(t.value), "CLARABEL")
+    return ObserverGains(alpha, Xv, Sv, Wv, np.linalg.solve(Xv, Wv), E, "lmi", margin, "CLARABEL")
 
 
 def solve_structured(mm: Multimodel, alpha: float) -> ObserverGains | None:
