@@ -211,11 +211,12 @@ OBSERVER = (
         "certified one (bounded by (1 - rho^2)/2, rho the largest pole modulus of the A_i)",
         {"anyOf": [_num(exclusiveMinimum=0, exclusiveMaximum=0.5), {"const": "max"}]}, required=True,
         symbol="alpha, Theorem 1", expected="a decay rate in (0, 0.5) or 'max'"),
-    Key("synthesis", _choice_type(SYNTHESES), "how the gains are computed: the LMIs (23)-(24) in full (the paper's "
-        "formulation), the structured solution (W-bar = 0, X-bar from Lyapunov equations), or the same LMIs with a "
-        "block-diagonal X-bar in small exact cones (fast for large Nm; docs/method.md, \"Design-time "
-        "reformulations\"). `auto` runs `lmi` while Nm^2 (n+1)^2 <= 441, where one full solve took under 1 s, "
-        "and `lmi_reduced` above (docs/benchmarks.md, \"Where auto switches\"); `design` prints which ran and why",
+    Key("synthesis", _choice_type(SYNTHESES),
+        "how the gains are computed: the LMIs (23)-(24) in full (the paper's formulation), the structured "
+        "solution (W-bar = 0, X-bar from Lyapunov equations), or the same LMIs with a block-diagonal X-bar in "
+        "small exact cones (fast for large Nm; docs/method.md, \"Design-time reformulations\"). `auto` runs "
+        "`lmi` while Nm^2 (n+1)^2 <= 441, where one full solve took under 1 s, and `lmi_reduced` above "
+        "(docs/benchmarks.md, \"Where auto switches\"); `design` prints which ran and why",
         _enum(SYNTHESES), default="auto", symbol="eqs. (23)-(24)"),
     Key("kind", _choice_type(OBSERVER_KINDS), "the multiobserver: the paper's unknown-input one (`uimo`, f-hat "
         "from y(k) at once), the proportional-integral one it compares with (`pimo`), or `filtered`, a PI "
