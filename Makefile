@@ -4,7 +4,8 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 IDENTIFIED := specs/reactor_identified.yaml
-SPECS := $(sort $(wildcard specs/*.yaml) $(IDENTIFIED))
+LINEARIZED := specs/reactor_linearized.yaml
+SPECS := $(sort $(wildcard specs/*.yaml) $(IDENTIFIED) $(LINEARIZED))
 # The design reports show the Cortex-M4F figures of the last `make firmware` run (docs/firmware.json).
 FIRMWARE_JSON := $(if $(wildcard docs/firmware.json),--firmware docs/firmware.json)
 
@@ -23,8 +24,14 @@ venv: $(STAMP)
 ## generate: design, render, compile and verify every spec in specs/ into generated/<name>/, then
 ## package each as generated/<name>/<name>.fmu (FMI 2.0, verified through FMPy; the .fmu holds a
 ## binary built here, so it is rebuilt, not committed: .gitignore)
-generate: $(STAMP) $(IDENTIFIED)
+generate: $(STAMP) $(IDENTIFIED) $(LINEARIZED)
 	@for s in $(SPECS); do $(PY) -m mmdesign generate $$s $(FIRMWARE_JSON) && $(PY) -m mmdesign fmu $$s || exit $$?; done
+
+# The linearised reactor: the Jacobian local models of the same plant at the activation centers, each
+# at its operating point (mmdesign linearize, deterministic like the identification).
+$(LINEARIZED): specs/reactor_plant.yaml mmdesign/linearize.py mmdesign/plant/simulator.py mmdesign/specwrite.py \
+		mmdesign/keys.py | $(STAMP)
+	$(PY) -m mmdesign linearize specs/reactor_plant.yaml --out $@
 
 # The identified reactor is rewritten only when its source or the identification code changes
 # (the run is seeded and deterministic: the same inputs give the same file). The excitation

@@ -352,7 +352,8 @@ def render_pil_main(context: Mapping[str, Any]) -> str:
         context: template variables ``name``, ``real_t_is_float``, ``Nm``,
             ``n``, ``A``, ``B``, ``C``, ``F``, ``centers``, ``sigma2``,
             ``u_initial``, ``x0``, ``steps``, ``y_ref``, ``fault``, ``noise``
-            (lists may also be numpy arrays).
+            (lists may also be numpy arrays); optionally ``affine`` (default False) with
+            ``state_offsets`` (a_i per model) and ``output_offsets`` (c0_i) of models at operating points.
 
     Returns:
         The C source text.
@@ -365,7 +366,7 @@ def render_pil_main(context: Mapping[str, Any]) -> str:
 
     _check_context(context)
     env = environment()
-    return env.get_template("pil_main.c.j2").render(**dict(context))
+    return env.get_template("pil_main.c.j2").render(**{"affine": False, **dict(context)})
 
 
 

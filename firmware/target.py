@@ -35,6 +35,7 @@ import numpy as np
 from mmdesign.build import FLOAT_FLAGS, STRICT_FLAGS
 from mmdesign.codegen import render
 from mmdesign.design import Design
+from mmdesign.model import initial_plant_state
 from mmdesign.reference import Trajectory, scenario_signals, simulate
 from mmdesign.spec import Scenario
 from mmdesign.verify import RunCheck, compare, tolerances
@@ -289,8 +290,11 @@ def pil_context(d: Design, scenario: Scenario, precision: str, steps: int | None
     models = d.spec.partial_models
     y_ref, f, noise = scenario_signals(scenario)
     steps = int(steps or scenario.steps)
-    x0 = [np.zeros(m.n) for m in models] if scenario.x0 is None else [np.asarray(x, float) for x in scenario.x0]
+    x_all = initial_plant_state(models, scenario.x0)
+    x0 = np.split(x_all, np.cumsum([m.n for m in models])[:-1])
     return {
+        "affine": any(m.affine for m in models), "state_offsets": [m.a for m in models],
+        "output_offsets": [m.c0 for m in models],
         "name": d.spec.name, "real_t_is_float": precision == "float", "Nm": d.mm.Nm,
         "n": [m.n for m in models], "A": [m.A for m in models], "B": [m.B for m in models],
         "C": [m.C for m in models], "F": d.mm.F, "centers": d.mm.centers, "sigma2": d.mm.sigma * d.mm.sigma,

@@ -36,6 +36,7 @@ from typing import Any, Callable, Iterable, Sequence
 import numpy as np
 
 from .campaign_loop import COLUMNS, LoopSources, load
+from .model import initial_plant_state
 from .reference import MODES, STATUS_SATURATED
 from .spec import FaultSignal, Scenario
 
@@ -60,6 +61,7 @@ class Job:
     settle: int
     plant: Any  # the NonlinearPlantSpec drawn from, or None for the multimodel
     x0: tuple[float, ...] | None  # the plant's initial state (None: from each scenario's x0)
+    models: tuple = ()  # the partial models, for the multimodel plant's x(0) (their initial_state)
 
     @property
     def parameters(self) -> tuple[str, ...]:
@@ -102,8 +104,9 @@ def signals(sc: Scenario) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 def initial_state(job: Job, sc: Scenario) -> np.ndarray:
     if job.x0 is not None:
         return np.array(job.x0, dtype=float)
-    n = job.sources.n_states
-    return np.concatenate(sc.x0) if sc.x0 is not None else np.zeros(n)
+    if job.models:
+        return initial_plant_state(job.models, sc.x0)
+    return np.concatenate(sc.x0) if sc.x0 is not None else np.zeros(job.sources.n_states)
 
 
 def settled_mask(y_ref: np.ndarray, settle: int) -> np.ndarray:

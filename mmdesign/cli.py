@@ -579,14 +579,15 @@ def build_parser() -> argparse.ArgumentParser:
     _path(c, "--plot", kind="output", metavar="FILE.png",
           help="measured against identified output (written, marked failed, also when the model is refused)")
     c.set_defaults(func=cmd_identify)
-    c = verb("linearize", help="Jacobian linearisation of the plant: section at the centers, ZOH "
-                               "(exit 3 if it would drop an output offset)")
+    c = verb("linearize", help="Jacobian linearisation of the plant: section at the centers, ZOH, each model "
+                               "at its operating point (--max-offset: the offset-free form, exit 3 if it would "
+                               "drop an offset above it)")
     c.add_argument("spec")
     _path(c, "--out", kind="output", metavar="NEW_SPEC.yaml", help="write the linearised spec")
     c.add_argument("--name", help="the new spec's name (default: the --out file's stem, if a valid name)")
-    c.add_argument("--max-offset", type=float, default=1e-6, metavar="Y",
-                   help="largest output offset d_i = y_i* - G_i c_i that may be dropped, in units of y "
-                        "(default 1e-6)")
+    c.add_argument("--max-offset", type=float, default=None, metavar="Y",
+                   help="write the paper's offset-free form instead of operating points, dropping output "
+                        "offsets d_i = y_i* - G_i c_i up to Y (units of y); exit 3 above it")
     c.set_defaults(func=cmd_linearize)
     c = verb("report", help="one self-contained HTML design report for a reviewer")
     c.add_argument("spec")

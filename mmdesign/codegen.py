@@ -13,6 +13,7 @@ import numpy as np
 from .codes import COMPENSATION, STATUS, UNIT_ROUNDOFF
 from .version import __version__
 from .design import Design
+from .design.lq import law_offset
 from .spec import Units
 from .switching import uses_cost
 from .templating import c_literal, environment
@@ -81,7 +82,10 @@ def context(d: Design, precision: str | None = None) -> dict:
     blocks = []
     for i, (m, blk, lq) in enumerate(zip(spec.partial_models, mm.blocks, d.bank)):
         blocks.append({"i": i, "n": m.n, "off": blk.start, "A": m.A.tolist(), "B": m.B.tolist(),
-                       "C": m.C.tolist(), "kx": lq.k_x.tolist()})
+                       "C": m.C.tolist(), "kx": lq.k_x.tolist(),
+                       # a model at an operating point: its affine terms (docs/method.md, "Operating points")
+                       "a": m.a.tolist() if m.affine else None, "c0": m.c0,
+                       "u_off": law_offset(lq, m) if m.affine else 0.0})
     assert np.count_nonzero(g.Ebar[:-1]) == 0, "E-bar is -e_(n+1)/F by eq. (32)"
     ctrl, sup = spec.controller, spec.supervisor
     return {
@@ -89,6 +93,7 @@ def context(d: Design, precision: str | None = None) -> dict:
         "real": real, "exp": spec.name + "_exp", "exp_c": exp_constants(real), "fmin": "fmin" + suffix, "fmax": "fmax" + suffix,
         "fabs": "fabs" + suffix, "input_limit": ctrl.input_limit, "input_limit_text": f"{ctrl.input_limit:g}",
         "Nm": mm.Nm, "n": mm.n, "orders": list(spec.orders), "blocks": blocks,
+        "affine": any(m.affine for m in spec.partial_models),
         "ke": [b.k_e for b in d.bank], "keT": [b.k_e * mm.T for b in d.bank],
         "centers": mm.centers.tolist(), "Kbar": g.Kbar.tolist(), "E_f": float(g.Ebar[-1]),
         "F": mm.F, "T": mm.T, "sigma2": mm.sigma * mm.sigma,

@@ -185,6 +185,24 @@ PARTIAL_MODEL = (
         required=True, symbol="C_i", expected="the output row C_i", check_only="n_i columns, as A_i"),
     Key("name", "string", "a label: messages, warnings and plots name the model by it (`partial model 2 'high'`)",
         STRING),
+    Key("operating_point", "mapping {u, x, y}", "the point (u0, x0, y0) about which the model is a linearisation, in "
+        "the plant's absolute coordinates: x_i(k+1) = x0 + A_i (x_i(k) - x0) + B_i (u(k) - u0), y_i(k) = y0 + "
+        "C_i (x_i(k) - x0); see below", {"type": "object"}, default_doc="none: x_i(k+1) = A_i x_i + B_i u, "
+        "y_i = C_i x_i (the paper's form)", symbol="(u0_i, x0_i, y0_i)", keys=(
+            Key("u", "number", "u0, the input of the operating point, in units of u", _num(), required=True,
+                symbol="u0_i", expected="the operating point's input u0"),
+            Key("x", "list of n_i numbers", "x0, the state of the operating point (an equilibrium of the model at "
+                "u0); a bare number for n_i = 1", {"anyOf": [_num(), {"type": "array", "minItems": 1,
+                                                                    "maxItems": MAX_ORDER, "items": _num()}]},
+                default_doc="zeros: the states are deviations from the operating point", symbol="x0_i",
+                check_only="n_i entries"),
+            Key("y", "number", "y0, the output of the operating point, in units of y", _num(),
+                default_doc="C_i x0", symbol="y0_i"),
+        )),
+    Key("initial_state", "list of n_i numbers", "x_i(0) of the scenarios that give no `x0`, in the model's own "
+        "coordinates (the plant's absolute ones for a model at an operating point); a bare number for n_i = 1",
+        {"anyOf": [_num(), {"type": "array", "minItems": 1, "maxItems": MAX_ORDER, "items": _num()}]},
+        default_doc="zeros", symbol="x_i(0)", check_only="n_i entries"),
 )
 
 ACTIVATION = (
@@ -555,6 +573,8 @@ SECTIONS: dict[str, tuple[tuple[str, ...], tuple[Key, ...]]] = {
     # the name of a documented table: (path pattern with '*' for list items, its keys)
     "top": ((), TOP),
     "partial_models": (("partial_models", "*"), PARTIAL_MODEL),
+    "partial_models.operating_point": (("partial_models", "*", "operating_point"),
+                                       next(k.keys for k in PARTIAL_MODEL if k.name == "operating_point")),
     "activation": (("activation",), ACTIVATION),
     "fault": (("fault",), FAULT),
     "observer": (("observer",), OBSERVER),

@@ -13,9 +13,10 @@ steady output for u is G_i u with G_i = C (I - A_d)^-1 B_d, so the local model h
 
     d_i = y_i* - G_i c_i
 
-that form (1) cannot hold. The templates, the observer and the reference of this tool are
-offset-free, so a linearised multimodel is written only when every |d_i| is within a tolerance
-(``--max-offset``); otherwise it is refused (exit status 3) with the offsets it would drop.
+that form (1) cannot hold. So each local model is written with its operating point
+(``operating_point: {u: c_i, x: x_i*, y: y_i*}``), which every stage takes as known affine terms
+(docs/method.md, "Operating points"). With ``--max-offset`` the offset-free form is written instead,
+only when every |d_i| is within that tolerance; otherwise it is refused (exit status 3).
 ``docs/identification.md`` compares this with identification.
 """
 from __future__ import annotations
@@ -113,12 +114,14 @@ def check_offsets(models: Sequence[LocalModel], max_offset: float, unit_u: str =
             "misfit with a larger --max-offset\n" + report(models, unit_u, unit_y))
 
 
-def linearize_spec(spec, text: str, max_offset: float = DEFAULT_MAX_OFFSET, name: str | None = None,
+def linearize_spec(spec, text: str, max_offset: float | None = None, name: str | None = None,
                    label: str | None = None) -> tuple[str, tuple[LocalModel, ...]]:
     """``mmdesign linearize``: the local models at the spec's centers, as a new spec's text.
 
-    Raises :class:`ModelRefused` (exit status 3) when an offset above ``max_offset`` would be
-    dropped, :class:`mmdesign.errors.UsageError` (exit status 2) without a ``plant:`` section.
+    By default every model keeps its operating point (u0 = c_i, x0 = x_i*, y0 = y_i*), so no offset is
+    dropped. With ``max_offset`` (the opt-in ``--max-offset``) the models are written in the paper's
+    offset-free form (1) instead, and refused (:class:`ModelRefused`, exit status 3) when an offset above
+    it would be dropped. :class:`mmdesign.errors.UsageError` (exit status 2) without a ``plant:`` section.
     """
     src = label or spec.source
     if spec.plant is None:
@@ -128,17 +131,24 @@ def linearize_spec(spec, text: str, max_offset: float = DEFAULT_MAX_OFFSET, name
         models = linearize(plant, spec.activation.centers)
     except ValueError as exc:
         raise ModelRefused(f"linearisation failed: {exc}") from None
-    check_offsets(models, max_offset)
+    affine = max_offset is None
+    if not affine:
+        check_offsets(models, max_offset)
     comments = [f"partial model {i} at u = {m.center:.6g}: eigenvalues {eigenvalue_text(m.eigenvalues)}, DC gain "
-                f"{m.dc_gain:.6g}, dropped offset {m.offset:.3g}" for i, m in enumerate(models)]
-    entries = {"partial_models": partial_models_text([(m.A, m.B, m.C) for m in models], comments,
-                                                     head="Jacobian linearisation at the centers, ZOH")}
+                f"{m.dc_gain:.6g}, " + ("at its operating point" if affine else f"dropped offset {m.offset:.3g}")
+                for i, m in enumerate(models)]
+    points = [(m.center, m.x_ss, m.y_ss) for m in models] if affine else ()
+    entries = {"partial_models": partial_models_text(
+        [(m.A, m.B, m.C) for m in models], comments, points=points,
+        head="Jacobian linearisation at the centers, ZOH" + (", operating points" if affine else ""))}
     if name:
         entries["name"] = f"name: {name}\n"
     header = [f"written by `mmdesign linearize {Path(src).name}`; every section but partial_models"
               + (" and name" if name else "") + " is the source's.",
-              f"Source sha256 {spec.sha256[:16]}; largest dropped output offset "
-              f"{max(abs(m.offset) for m in models):.3g} (--max-offset {max_offset:g})."]
+              f"Source sha256 {spec.sha256[:16]}; " + (
+                  "each model at its operating point (no offset dropped)." if affine else
+                  f"largest dropped output offset {max(abs(m.offset) for m in models):.3g} "
+                  f"(--max-offset {max_offset:g}).")]
     new = rewrite(text, entries, header)
     try:
         parse_spec(new, "<linearised spec>")

@@ -28,17 +28,47 @@ if TYPE_CHECKING:  # the spec reads its partial models with this module: no impo
 
 
 @dataclass(frozen=True)
+class OperatingPoint:
+    """(u0_i, x0_i, y0_i): the point about which partial model i is a linearisation (docs/method.md,
+    "Operating points"). In the plant's absolute coordinates
+    x_i(k+1) = x0_i + A_i (x_i(k) - x0_i) + B_i (u(k) - u0_i), y_i(k) = y0_i + C_i (x_i(k) - x0_i)."""
+
+    u: float
+    x: np.ndarray  # shape (n_i,)
+    y: float
+
+
+@dataclass(frozen=True)
 class PartialModel:
-    """One partial model (A_i, B_i, C_i) of eq. (1): x(k+1) = A x(k) + B u(k), y_i = C x."""
+    """One partial model (A_i, B_i, C_i) of eq. (1): x(k+1) = A x(k) + B u(k) + a, y_i = C x + c0, where
+    the affine terms a and c0 come from its operating point (zero without one: the paper's form)."""
 
     A: np.ndarray
     B: np.ndarray  # column, shape (n_i,)
     C: np.ndarray  # row, shape (n_i,)
     name: str | None = None  # the optional label; messages and plots use it
+    operating_point: OperatingPoint | None = None
+    initial_state: np.ndarray | None = None  # x_i(0) of scenarios without x0, in the model's coordinates
 
     @property
     def n(self) -> int:
         return int(self.A.shape[0])
+
+    @property
+    def a(self) -> np.ndarray:
+        """The state's affine term x0 - A x0 - B u0 (zeros without an operating point)."""
+        op = self.operating_point
+        return np.zeros(self.n) if op is None else op.x - self.A @ op.x - self.B * op.u
+
+    @property
+    def c0(self) -> float:
+        """The output's affine term y0 - C x0 (0 without an operating point)."""
+        op = self.operating_point
+        return 0.0 if op is None else float(op.y - self.C @ op.x)
+
+    @property
+    def affine(self) -> bool:
+        return self.operating_point is not None
 
     def label(self, i: int) -> str:
         """How messages name partial model i: ``partial model 2 'high'`` when it has a ``name:``."""
@@ -164,12 +194,13 @@ def activation_function(mm: Multimodel) -> ca.Function:
 
 
 def multimodel_step(models: Sequence[tuple[Any, Any, Any]], x: ca.SX, u_prev: ca.SX, u: ca.SX,
-                    centers: Any, sigma: Any) -> tuple[ca.SX, ca.SX]:
+                    centers: Any, sigma: Any, offsets: Sequence[tuple[Any, Any]] | None = None) -> tuple[ca.SX, ca.SX]:
     """One sample of the multimodel (1): (x(k+1), y(k)) as SX, for the stacked state x = [x_0; ...].
 
-    ``x_i(k+1) = A_i x_i(k) + B_i u(k)``, ``y(k) = sum_i mu_i(u(k-1)) C_i x_i(k)`` (eq. (3) for mu).
-    ``models`` are (A_i, B_i, C_i): numbers (the spec's) or SX (the identification's parameters),
-    with C_i numbers; ``centers`` and ``sigma`` as for :func:`activations`.
+    ``x_i(k+1) = A_i x_i(k) + B_i u(k) + a_i``, ``y(k) = sum_i mu_i(u(k-1)) (C_i x_i(k) + c0_i)`` (eq. (3)
+    for mu). ``models`` are (A_i, B_i, C_i): numbers (the spec's) or SX (the identification's parameters),
+    with C_i numbers; ``centers`` and ``sigma`` as for :func:`activations`. ``offsets`` are the affine
+    terms (a_i, c0_i) of models at operating points (:class:`PartialModel`); None: the paper's form.
     """
     mu = activations(u_prev, centers, sigma)
     y = 0
@@ -178,23 +209,46 @@ def multimodel_step(models: Sequence[tuple[Any, Any, Any]], x: ca.SX, u_prev: ca
     for i, (A, B, C) in enumerate(models):
         n = len(C)
         xi = x[start:start + n]
-        y = y + mu[i] * ca.dot(ca.DM(np.asarray(C, dtype=float)), xi)
-        x_next.append(ca.mtimes(A if isinstance(A, ca.SX) else ca.DM(A), xi)
-                      + (B if isinstance(B, ca.SX) else ca.DM(np.asarray(B, dtype=float))) * u)
+        yi = ca.dot(ca.DM(np.asarray(C, dtype=float)), xi)
+        xi_next = (ca.mtimes(A if isinstance(A, ca.SX) else ca.DM(A), xi)
+                   + (B if isinstance(B, ca.SX) else ca.DM(np.asarray(B, dtype=float))) * u)
+        if offsets is not None:
+            a, c0 = offsets[i]
+            yi = yi + (c0 if isinstance(c0, ca.SX) else float(c0))
+            xi_next = xi_next + (a if isinstance(a, ca.SX) else ca.DM(np.asarray(a, dtype=float)))
+        y = y + mu[i] * yi
+        x_next.append(xi_next)
         start += n
     return ca.vertcat(*x_next), y
+
+
+def initial_plant_state(models: Sequence[PartialModel], x0: Sequence[np.ndarray] | None) -> np.ndarray:
+    """The multimodel plant's x(0): a scenario's ``x0``, else each model's ``initial_state``, else zeros
+    (all in the models' own coordinates, the absolute ones of a model at an operating point)."""
+    if x0 is not None:
+        return np.concatenate(x0)
+    return np.concatenate([m.initial_state if m.initial_state is not None else np.zeros(m.n) for m in models])
+
+
+def model_offsets(models: Sequence[PartialModel]) -> list[tuple[np.ndarray, float]] | None:
+    """The affine terms (a_i, c0_i) of the partial models, or None when none has an operating point
+    (then every expression is the paper's, operation for operation)."""
+    if not any(m.affine for m in models):
+        return None
+    return [(m.a, m.c0) for m in models]
 
 
 def plant_functions(mm: Multimodel) -> tuple[ca.Function, ca.Function]:
     """The multimodel as a plant, eq. (7) without the fault: (output, update) CasADi functions.
 
-    ``output(x, u_prev) -> y_true = sum_i mu_i(u(k-1)) C_i x_i(k)``;
-    ``update(x, u) -> x_next = A_cf x + B_cf u``. The closed loop adds F f(k) and the noise.
+    ``output(x, u_prev) -> y_true = sum_i mu_i(u(k-1)) (C_i x_i(k) + c0_i)``;
+    ``update(x, u) -> x_next = A_cf x + B_cf u + a``. The closed loop adds F f(k) and the noise.
     """
     x = ca.SX.sym("x", mm.n)
     u_prev, u = ca.SX.sym("u_prev"), ca.SX.sym("u")
     models = [(m.A, m.B, m.C) for m in mm.spec.partial_models]
-    x_next, y_true = multimodel_step(models, x, u_prev, u, mm.centers, mm.sigma)
+    x_next, y_true = multimodel_step(models, x, u_prev, u, mm.centers, mm.sigma,
+                                     model_offsets(mm.spec.partial_models))
     output = ca.Function("plant_output", [x, u_prev], [y_true], ["x", "u_prev"], ["y_true"])
     update = ca.Function("plant_update", [x, u], [x_next], ["x", "u"], ["x_next"])
     return output, update

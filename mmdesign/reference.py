@@ -38,8 +38,9 @@ import numpy as np
 from . import progress
 from .codes import MODES, STATUS_INPUT_INVALID, STATUS_INTEGRATOR_HELD, STATUS_SATURATED
 from .design import Design
+from .design.lq import law_offset
 from .detector import STATE_SIZE, step_detector
-from .model import activations, plant_functions
+from .model import activations, initial_plant_state, plant_functions
 from .spec import Scenario
 from .switching import uses_cost
 
@@ -137,8 +138,10 @@ def controller_step(d: Design) -> ca.Function:
     z, u_prev, J_prev = s[lay.z], s[lay.u_prev], s[lay.J]
     e_prev = [s[lay.e][i] for i in range(Nm)]
 
-    # 1. x-hat(k) = z(k) - E-bar y(k), eq. (14): only the fault entry of E-bar is nonzero
-    xhat = ca.vertcat(z[:n], z[n] - float(d.observer.Ebar[-1]) * y)
+    # 1. x-hat(k) = z(k) - E-bar y(k), eq. (14): only the fault entry of E-bar is nonzero. Models at
+    #    operating points: y(k) less the known output offsets sum_i mu_i(u(k-1)) c0_i
+    mu_prev = activations(u_prev, mm.centers, mm.sigma)
+    xhat = ca.vertcat(z[:n], z[n] - float(d.observer.Ebar[-1]) * (y - _output_offset(d, mu_prev)))
     f_hat = xhat[n]
 
     # 2. detector and regulated output, eqs. (47)-(49): y(k) - F f-hat(k) with compensation (ftc = 1),
@@ -156,7 +159,6 @@ def controller_step(d: Design) -> ca.Function:
 
     # 5. supervisor: the candidate has the smallest J_i(k-1); then anti-windup by conditional
     #    integration, u(k) = sat(u_active(k)) (52), and the transfer of the integrators
-    mu_prev = activations(u_prev, mm.centers, mm.sigma)
     sel = _supervisor(d, J_prev, s[lay.active], s[lay.since], mu_prev, u_i)
     u_held = sel.u + sel.k_e * delta_e  # the applied law with e(k) = e(k-1)
     windup = ca.logic_or(ca.logic_and(u_held > ctrl.u_max, sel.u > u_held),
@@ -196,8 +198,21 @@ def controller_step(d: Design) -> ca.Function:
 
 
 def _laws(d: Design, xhat: ca.SX, e: list) -> list:
-    """u_i(k) = -k_xi x-hat_i(k) - k_ei e_i(k) of every controller, eq. (46)."""
-    return [-ca.dot(ca.DM(g.k_x), xhat[blk]) - g.k_e * ei for g, blk, ei in zip(d.bank, d.mm.blocks, e)]
+    """u_i(k) = -k_xi x-hat_i(k) - k_ei e_i(k) of every controller, eq. (46); a model at an operating point
+    acts on deviations, u_i = u0_i - k_xi (x-hat_i - x0_i) - k_ei e_i, with u0_i + k_xi x0_i as one constant."""
+    out = []
+    for g, blk, ei, m in zip(d.bank, d.mm.blocks, e, d.spec.partial_models):
+        ui = -ca.dot(ca.DM(g.k_x), xhat[blk]) - g.k_e * ei
+        out.append(ui + law_offset(g, m) if m.affine else ui)
+    return out
+
+
+def _output_offset(d: Design, mu: ca.SX) -> ca.SX | float:
+    """sum_i mu_i c0_i, the known output offset of the multimodel (0 in the paper's form)."""
+    models = d.spec.partial_models
+    if not any(m.affine for m in models):
+        return 0.0
+    return sum((mu[i] * m.c0 for i, m in enumerate(models) if m.affine), ca.SX(0))
 
 
 @dataclass(frozen=True)
@@ -253,7 +268,11 @@ def _blocks(d: Design, xhat: ca.SX, u: ca.SX) -> tuple[list, list, list]:
     for m, blk in zip(d.spec.partial_models, d.mm.blocks):
         xi = xhat[blk]
         wi = ca.mtimes(ca.DM(m.A), xi) + ca.DM(m.B).reshape((-1, 1)) * u
-        c.append(ca.dot(ca.DM(m.C).reshape((-1, 1)), xi))
+        ci = ca.dot(ca.DM(m.C).reshape((-1, 1)), xi)
+        if m.affine:  # a model at an operating point: its affine terms are known inputs, a_i of the
+            wi = wi + ca.DM(m.a).reshape((-1, 1))  # state and c0_i of the output (not in C-bar(k+1) w)
+            ci = ci + m.c0
+        c.append(ci)
         cw.append(ca.dot(ca.DM(m.C).reshape((-1, 1)), wi))
         w.append(wi)
     w.append(xhat[d.mm.n])
@@ -317,9 +336,7 @@ class MultimodelPlant:
         return self.d.mm.n
 
     def initial_state(self, scenario: Scenario) -> np.ndarray:
-        if scenario.x0 is None:
-            return np.zeros(self.n_states)
-        return np.concatenate(scenario.x0)
+        return initial_plant_state(self.d.spec.partial_models, scenario.x0)
 
     def output(self) -> ca.Function:
         return plant_functions(self.d.mm)[0]

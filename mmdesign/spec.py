@@ -23,7 +23,7 @@ from .identify.settings import IdentificationSpec, read_identification
 from .keys import (C_KEYWORDS, COMPENSATION_MODES, FAULT_SHAPES, MAX_MODELS, MAX_NAME,  # noqa: F401
                    MAX_ORDER, MAX_STEPS, MAX_UNIT, PRECISIONS, SHAPE_PARAMS, SYNTHESES, UNIT_KEYS, spec_key_sets,
                    spec_required_what)
-from .model import PartialModel, augmented_modes, augmented_pair, pbh_unreachable
+from .model import OperatingPoint, PartialModel, augmented_modes, augmented_pair, pbh_unreachable
 from .plant.reader import NonlinearPlantSpec, read_plant
 from .validate import (DOCUMENT, MISSING, Checker, dotted, is_finite, is_number, kind, number_text, oneline,
                        plural, suggestion, to_float)
@@ -566,8 +566,15 @@ def _read_models(ck: Checker) -> tuple[PartialModel, ...] | None:
             ck.fail(p + ("C",), f"has {plural(C.shape[1], 'column')} where A has {n}",
                     f"{n} columns, one per state")
             ok = False
+        op, x_init = None, None
+        if ok and n is not None and "operating_point" in d:
+            op = _read_operating_point(ck, p + ("operating_point",), n, C[0])
+            ok = op is not None
+        if ok and n is not None and "initial_state" in d:
+            x_init = _read_vector(ck, p + ("initial_state",), n, "initial state", " (the model's order)")
+            ok = x_init is not None
         if ok and A is not None and B is not None and C is not None:
-            models.append(PartialModel(A, B[:, 0].copy(), C[0].copy(), label))
+            models.append(PartialModel(A, B[:, 0].copy(), C[0].copy(), label, op, x_init))
     return tuple(models) if len(models) == len(value) else None
 
 
@@ -929,8 +936,37 @@ def _read_fault(ck: Checker, p: tuple[Any, ...], steps: int | None,
     return FaultSignal(shape, start, mag, **kw)
 
 
+def _read_operating_point(ck: Checker, p: tuple[Any, ...], n: int, C: np.ndarray) -> OperatingPoint | None:
+    """operating_point: {u, x, y} of a partial model of order n: x defaults to zeros, y to C x0."""
+    d = ck.section(p, ("partial_models", "*", "operating_point"))
+    if d is None or "u" not in d:
+        return None
+    u0 = ck.number(p + ("u",), what="the operating point's input u0")
+    x0 = np.zeros(n) if "x" not in d else _read_vector(ck, p + ("x",), n, "state", " (x0, the model's order)")
+    if x0 is None:
+        return None
+    y0 = ck.number(p + ("y",), what="the operating point's output y0") if "y" in d \
+        else float(C @ x0)
+    if u0 is None or y0 is None:
+        return None
+    return OperatingPoint(u0, x0, y0)
+
+
 def _read_x0(ck: Checker, p: tuple[Any, ...], models: tuple[PartialModel, ...] | None) -> tuple[np.ndarray, ...] | None:
     return _read_per_model(ck, p, models, "initial state")
+
+
+def _read_vector(ck: Checker, p: tuple[Any, ...], n: int, noun: str, whose: str = "") -> np.ndarray | None:
+    """n finite numbers at ``p`` (a bare number when n = 1); one located problem otherwise."""
+    row = ck.get(p)
+    if is_number(row) and n == 1:
+        vals = [ck.number(p, what=f"a finite {noun}")]
+    elif not isinstance(row, list) or len(row) != n:
+        ck.fail(p, f"is {kind(row)}", f"{plural(n, noun)}{whose}")
+        return None
+    else:
+        vals = [ck.number(p + (j,), what=f"a finite {noun}") for j in range(n)]
+    return None if None in vals else np.array(vals, dtype=float)
 
 
 def _read_per_model(ck: Checker, p: tuple[Any, ...], models: tuple[PartialModel, ...] | None,
@@ -946,17 +982,9 @@ def _read_per_model(ck: Checker, p: tuple[Any, ...], models: tuple[PartialModel,
     out = []
     ok = True
     for i, m in enumerate(models):
-        row = value[i]
-        if is_number(row) and m.n == 1:  # a bare number for a first-order model
-            vals = [ck.number(p + (i,), what=f"a finite {noun}")]
-        elif not isinstance(row, list) or len(row) != m.n:
-            ck.fail(p + (i,), f"is {kind(row)}", f"{plural(m.n, noun)} of partial model {i}")
+        row = _read_vector(ck, p + (i,), m.n, noun, f" of partial model {i}")
+        if row is None:
             ok = False
             continue
-        else:
-            vals = [ck.number(p + (i, j), what=f"a finite {noun}") for j in range(m.n)]
-        if None in vals:
-            ok = False
-            continue
-        out.append(np.array(vals, dtype=float))
+        out.append(row)
     return tuple(out) if ok else None

@@ -32,8 +32,10 @@ def matrix_text(M: np.ndarray) -> str:
 
 
 def partial_models_text(models: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray]],
-                        comments: Sequence[str] = (), names: Sequence[str] = (), head: str = "") -> str:
-    """The ``partial_models:`` entry: one block per model, with an optional comment line each."""
+                        comments: Sequence[str] = (), names: Sequence[str] = (), head: str = "",
+                        points: Sequence[tuple[float, np.ndarray, float]] = ()) -> str:
+    """The ``partial_models:`` entry: one block per model, with an optional comment line each and
+    optional operating points (u0, x0, y0)."""
     lines = ["partial_models:" + (f"   # {head}" if head else "")]
     for i, (A, B, C) in enumerate(models):
         first = True
@@ -45,6 +47,9 @@ def partial_models_text(models: Sequence[tuple[np.ndarray, np.ndarray, np.ndarra
         for key, M in (("A", A), ("B", np.reshape(B, (-1, 1))), ("C", np.reshape(C, (1, -1)))):
             lines.append(("  - " if first else "    ") + f"{key}: {matrix_text(M)}")
             first = False
+        if i < len(points):
+            u0, x0, y0 = points[i]
+            lines.append(f"    operating_point: {{u: {_num(u0)}, x: [{', '.join(_num(v) for v in x0)}], y: {_num(y0)}}}")
     return "\n".join(lines) + "\n"
 
 

@@ -76,8 +76,8 @@ def test_offset_free_plant_has_zero_offsets_and_level_dependent_poles():
     assert slow[0] > slow[1] > slow[2]  # x2 is faster at higher levels
 
 
-def test_linearize_refuses_the_reactor_with_its_offsets():
-    res = _run("linearize", "specs/reactor_plant.yaml")
+def test_linearize_refuses_the_reactor_with_its_offsets_when_asked_for_the_offset_free_form():
+    res = _run("linearize", "specs/reactor_plant.yaml", "--max-offset", "1e-6")
     assert res.returncode == 3, res.stderr
     assert "output offsets d_i = y_i* - G_i c_i = [1.2, 4.126, 6.95]" in res.stderr
     assert "Traceback" not in res.stderr

@@ -33,7 +33,12 @@ def spec_texts(draw) -> str:
         A = (A * scale / rho).round(8)
         B = [[draw(number)] for _ in range(n)]
         C = [[draw(number) for _ in range(n)]]
-        models.append(f"  - {{A: {A.tolist()}, B: {B}, C: {C}}}")
+        point = ""
+        if draw(st.booleans()):  # a model at an operating point (issue 14)
+            x_op = [draw(st.floats(-2, 2)) for _ in range(n)] if draw(st.booleans()) else None
+            point = f", operating_point: {{u: {draw(st.floats(-1, 1))}, y: {draw(st.floats(-2, 2))}" + (
+                f", x: {x_op}}}" if x_op is not None else "}")
+        models.append(f"  - {{A: {A.tolist()}, B: {B}, C: {C}{point}}}")
     centers = sorted(set(draw(st.lists(st.floats(0, 1), min_size=Nm, max_size=Nm))))
     sigma = draw(st.sampled_from([0.05, 0.3, 2.0]))
     F = draw(st.sampled_from([1.0, -2.0, 0.5]))

@@ -83,6 +83,7 @@ WITH_UNKNOWN = {  # section -> (a spec with the key 'colour' in that section)
     "supervisor": mutate("supervisor:\n", "supervisor:\n  colour: 1\n"),
     "detector": MINIMAL + "detector: {colour: 1}\n",
     "units": MINIMAL + "units: {colour: 1}\n",
+    "partial_models.operating_point": mutate("    C: [[1.0]]\n", "    C: [[1.0]]\n    operating_point: {u: 0.1, colour: 1}\n"),
     "scenarios": mutate("  - name: run\n", "  - name: run\n    colour: 1\n"),
     "scenarios.fault": mutate("      shape: step\n", "      shape: step\n      colour: 1\n"),
     "scenarios.disturbance": mutate("  - name: run\n", "  - name: run\n"

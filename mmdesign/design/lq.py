@@ -58,3 +58,10 @@ def design_bank(mm: Multimodel) -> tuple[LqGain, ...]:
             raise DesignError(f"LQ controller {i} has no integral action (k_e = 0); raise the integral weight")
         gains.append(gain)
     return tuple(gains)
+
+
+def law_offset(g: LqGain, m) -> float:
+    """u0_i + k_xi x0_i: the feed-forward of law i on deviations from its model's operating point,
+    u_i = u0_i - k_xi (x-hat_i - x0_i) - k_ei e_i (docs/method.md, "Operating points")."""
+    op = m.operating_point
+    return float(op.u + g.k_x @ op.x)
