@@ -180,3 +180,26 @@ def test_the_shipped_linearised_spec_is_what_linearize_writes():
     strip = lambda t: [ln for ln in t.splitlines() if "sha256" not in ln]  # noqa: E731
     assert strip(text) == strip(shipped), "run make generate"
     assert all(m.operating_point is not None for m in parse_spec(shipped).partial_models)
+
+
+@pytest.mark.slow
+def test_the_two_tanks_on_their_nonlinear_plant(design_of):
+    """specs/tanks.yaml, linearised at three levels with operating points, against its own plant:
+    the supervisor crosses the zones, the f-hat bias is small against the 2 cm sensor step, and gated
+    compensation keeps the level on the reference through the fault where no compensation is 2 cm off."""
+    from mmdesign.plant import NonlinearPlant
+    from mmdesign.reference import simulate
+    from mmdesign.spec import load_spec
+
+    spec = load_spec(SPECS / "tanks.yaml")
+    assert all(m.operating_point is not None for m in spec.partial_models)
+    d = design_of("tanks")
+    plant = NonlinearPlant(spec.plant, spec.sampling_time)
+    sc = spec.scenario("noisy")
+    runs = {mode: simulate(d, sc, mode, plant=plant) for mode in ("gated", "off")}
+    g, off = runs["gated"], runs["off"]
+    rms = lambda tr, a, b: float(np.sqrt(np.mean((tr.y_true[a:b] - tr.y_ref[a:b]) ** 2)))  # noqa: E731
+    assert abs(np.mean(g.f_hat[200:300])) <= 0.15 * sc.fault.magnitude  # before the fault: model error only
+    assert abs(np.mean(g.f_hat[400:600]) - sc.fault.magnitude) <= 0.15 * sc.fault.magnitude
+    assert rms(g, 400, 600) <= 0.05 * rms(off, 400, 600) and rms(off, 400, 600) > 0.5 * sc.fault.magnitude
+    assert np.count_nonzero(np.diff(g.active)) >= 2 and set(np.unique(g.active)) == {0, 1, 2}
