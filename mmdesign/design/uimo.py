@@ -18,7 +18,6 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import block_diag, solve_discrete_lyapunov
 
-from ..errors import DesignError
 from ..model import Multimodel
 
 KAPPA = 1e6  # upper bound on X in the lmi synthesis (X >= I fixes the scale)
