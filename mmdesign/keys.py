@@ -474,6 +474,10 @@ IDENTIFICATION = (
         _num(exclusiveMinimum=0), default=0.1),
     Key("fit_centers", "`true` or `false`", "also fit the activation centers and sigma (and write them); otherwise "
         "keep the spec's", {"type": "boolean"}, default=False),
+    Key("offsets", "`true` or `false`", "also fit an output offset per partial model and write each model at its "
+        "operating point (u0 = its center, y0 the fitted offset, states as deviations): the affine form of "
+        "docs/method.md, \"Operating points\"; otherwise the paper's offset-free form (1)", {"type": "boolean"},
+        default=False),
     Key("validation_fraction", "number in [0.05, 0.9]", "the last part of the record that validates; the rest trains",
         _num(minimum=0.05, maximum=0.9), default=0.3),
     Key("max_pole", "number in (0, 1)", "every pole of every partial model is constrained inside \\|z\\| <= max_pole",

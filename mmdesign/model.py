@@ -255,18 +255,20 @@ def plant_functions(mm: Multimodel) -> tuple[ca.Function, ca.Function]:
 
 
 def simulate_multimodel(models: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray]], centers: Sequence[float],
-                        sigma: float, u: np.ndarray) -> np.ndarray:
+                        sigma: float, u: np.ndarray,
+                        offsets: Sequence[tuple[np.ndarray, float]] | None = None) -> np.ndarray:
     """Output y(0..N-1) of the multimodel (1) for the input u(0..N-1), from rest at u(-1) = u(0):
-    each x_i(0) is the steady state (I - A_i)^-1 B_i u(0)."""
+    each x_i(0) is the steady state (I - A_i)^-1 (B_i u(0) + a_i); ``offsets`` as for :func:`multimodel_step`."""
     u = np.asarray(u, dtype=float).ravel()
     if not len(u):
         return np.zeros(0)
     n = sum(len(C) for _, _, C in models)
     x = ca.SX.sym("x", n)
     u_prev, uk = ca.SX.sym("u_prev"), ca.SX.sym("u")
-    x_next, y = multimodel_step(models, x, u_prev, uk, np.asarray(centers, dtype=float), sigma)
+    x_next, y = multimodel_step(models, x, u_prev, uk, np.asarray(centers, dtype=float), sigma, offsets)
     step = ca.Function("mm_step", [x, ca.vertcat(u_prev, uk)], [x_next, y])
-    x0 = np.concatenate([np.linalg.solve(np.eye(len(A)) - A, B) * u[0] for A, B, _ in models])
+    a = [o[0] for o in offsets] if offsets is not None else [np.zeros(len(A)) for A, _, _ in models]
+    x0 = np.concatenate([np.linalg.solve(np.eye(len(A)) - A, B * u[0] + ai) for (A, B, _), ai in zip(models, a)])
     run = step.mapaccum("mm_run", len(u), [0], [0])
     _, ys = run(x0, np.vstack([np.concatenate([[u[0]], u[:-1]]), u]))
     return np.array(ys.full()).ravel()

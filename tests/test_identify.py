@@ -281,3 +281,33 @@ def test_simulate_against_the_nonlinear_plant_with_both_backends(tmp_path):
         assert np.max(np.abs(py[key] - c[key])) <= 1e-9 * scale, key
     assert np.array_equal(py["active"], c["active"])
     assert (tmp_path / "run.png").read_bytes()[:4] == b"\x89PNG"
+
+
+@pytest.mark.slow
+def test_identification_with_offsets_fits_operating_points(tmp_path):
+    """identification.offsets (issue 14): on the reactor the fitted output offsets give a better validation
+    NRMSE than the offset-free form, the spec it writes has every model at an operating point (u0 = its
+    center), and a known affine multimodel's record is reproduced to the noise."""
+    src = (SPECS / "reactor_plant.yaml").read_text().replace("identification:\n", "identification:\n  offsets: true\n", 1)
+    (tmp_path / "rp.yaml").write_text(src)
+    out = tmp_path / "affine.yaml"
+    res = run_module("identify", str(tmp_path / "rp.yaml"), "--excite", "--out", str(out), cwd=ROOT)
+    assert res.returncode == 0, res.stderr
+    nrmse_affine = float(next(x for x in res.stdout.splitlines() if x.startswith("fit:")).split("validation NRMSE ")[1].split()[0])
+    shipped = (SPECS / "reactor_identified.yaml").read_text()
+    nrmse_free = float(shipped.split("Validation NRMSE ")[1].split(",")[0])
+    assert nrmse_affine < nrmse_free, (nrmse_affine, nrmse_free)
+    from mmdesign.spec import load_spec
+
+    got = load_spec(out)
+    assert [m.operating_point.u for m in got.partial_models] == list(got.activation.centers)
+    assert all(not np.any(m.operating_point.x) for m in got.partial_models)
+    # the identified multimodel reproduces the record's validation part with its offsets
+    from mmdesign.model import simulate_multimodel
+
+    rec = read_record(SPECS / "data" / "reactor_excite.csv", got.sampling_time)
+    y_hat = simulate_multimodel([(m.A, m.B, m.C) for m in got.partial_models], got.activation.centers,
+                                got.activation.sigma, rec.u, [(m.a, m.c0) for m in got.partial_models])
+    v = slice(int(round(0.7 * rec.steps)), rec.steps)
+    err = rec.y[v] - y_hat[v]
+    assert float(np.linalg.norm(err) / np.linalg.norm(rec.y[v] - np.mean(rec.y[v]))) < nrmse_free

@@ -185,6 +185,14 @@ class FittedModel:
     A: np.ndarray
     B: np.ndarray
     C: np.ndarray
+    point: tuple[float, float] | None = None  # (u0, y0) with identification.offsets; states are deviations
+
+    @property
+    def offsets(self) -> tuple[np.ndarray, float]:
+        """(a, c0) of x(k+1) = A x + B u + a, y = C x + c0: a = -B u0, c0 = y0 (x0 = 0)."""
+        if self.point is None:
+            return np.zeros(len(self.A)), 0.0
+        return -self.B * self.point[0], float(self.point[1])
 
     @property
     def finite(self) -> bool:
@@ -281,14 +289,23 @@ def fit(record: Record, orders: Sequence[int], centers: Sequence[float], sigma: 
     up, uk = ca.SX.sym("up"), ca.SX.sym("uk")
     parts = np.concatenate([[0], np.cumsum(sizes)]).astype(int)
     mats = [_matrices(ths[parts[i]:parts[i + 1]], n, ca) for i, n in enumerate(orders)]
-    x_next, y_hat = multimodel_step(mats, xs, up, uk, acs[:Nm], acs[Nm])  # eq. (1) and (3), the model's own
-    x_init = [ca.solve(ca.SX.eye(n) - A, B) for n, (A, B, _) in zip(orders, mats)]
-    step = ca.Function("oe_step", [xs, ca.vertcat(up, uk), ths, acs], [x_next, y_hat])
-    x0f = ca.Function("oe_x0", [ths], [ca.vertcat(*x_init)])
+    # identification.offsets: model i at the operating point (u0 = its center, y0 = d_i, x0 = 0), i.e.
+    # x_i(k+1) = A_i x_i + B_i (u - c_i), y_i = C_i x_i + d_i, with the d_i fitted too
+    ds = ca.SX.sym("d", Nm if settings.offsets else 0)
+    offs = [(-B * acs[i], ds[i]) for i, (_, B, _) in enumerate(mats)] if settings.offsets else None
+    x_next, y_hat = multimodel_step(mats, xs, up, uk, acs[:Nm], acs[Nm], offs)  # eqs. (1), (3), the model's own
+    u0s = ca.SX.sym("u0")
+    if settings.offsets:  # at rest at u(0): x_i(0) = (I - A_i)^-1 B_i (u(0) - c_i)
+        x_init = [ca.solve(ca.SX.eye(n) - A, B * (u0s - acs[i])) for i, (n, (A, B, _)) in enumerate(zip(orders, mats))]
+    else:  # (I - A_i)^-1 B_i u(0), the expression of the offset-free fit as it always was
+        x_init = [ca.solve(ca.SX.eye(n) - A, B) * u0s for n, (A, B, _) in zip(orders, mats)]
+    step = ca.Function("oe_step", [xs, ca.vertcat(up, uk), ths, acs, ds], [x_next, y_hat])
+    x0f = ca.Function("oe_x0", [ths, acs, u0s], [ca.vertcat(*x_init)])
     sim = step.mapaccum("oe_sim", n_train, [0], [0])
     act_value = act if act is not None else ca.DM(np.concatenate([cn, [sn]]))
+    dv = ca.MX.sym("dv", Nm) if settings.offsets else ca.DM.zeros(0)
     uu = np.vstack([np.concatenate([[un[0]], un[:n_train - 1]]), un[:n_train]])
-    _, yhat = sim(x0f(th) * un[0], ca.DM(uu), th, act_value)
+    _, yhat = sim(x0f(th, act_value, un[0]), ca.DM(uu), th, act_value, dv)
     res = yhat.T - ca.DM(yn[:n_train])
     cost = ca.sumsqr(res) / n_train
     g = []
@@ -312,6 +329,13 @@ def fit(record: Record, orders: Sequence[int], centers: Sequence[float], sigma: 
         x_init0 = np.concatenate([x_init0, np.clip(cn, lo, hi), [np.clip(sn, s_lo, s_hi)]])
         lbx = np.concatenate([lbx, [lo] * Nm, [s_lo]])
         ubx = np.concatenate([ubx, [hi] * Nm, [s_hi]])
+    if settings.offsets:  # d_i starts where the offset-free initial model is: d_i = G_i c_i
+        gains = [float(C @ np.linalg.solve(np.eye(n) - A, B)) for n, (A, B, C) in
+                 zip(orders, (_matrices(theta0[i], n) for i, n in enumerate(orders)))]
+        x = ca.vertcat(x, dv)
+        x_init0 = np.concatenate([x_init0, [gi * ci for gi, ci in zip(gains, cn)]])
+        lbx = np.concatenate([lbx, -np.inf * np.ones(Nm)])
+        ubx = np.concatenate([ubx, np.inf * np.ones(Nm)])
     nlp = {"x": x, "f": cost, "g": ca.vertcat(*g)}
     # Gauss-Newton Hessian 2 J^T J / N of the least-squares cost (the constraints are linear)
     jac = ca.jacobian(res, x)
@@ -331,12 +355,15 @@ def fit(record: Record, orders: Sequence[int], centers: Sequence[float], sigma: 
     theta = xopt[: parts[-1]]
     if settings.fit_centers:
         centers = tuple(float(c * us) for c in xopt[parts[-1]:parts[-1] + Nm])
-        sigma = float(xopt[-1] * us)
+        sigma = float(xopt[parts[-1] + Nm] * us)
+    d_fit = xopt[len(xopt) - Nm:] * ys if settings.offsets else None
     models = []
     for i, n in enumerate(orders):
         A, B, C = _matrices(theta[parts[i]:parts[i + 1]], n)
-        models.append(FittedModel(np.array(A, dtype=float), np.array(B) * ys / us, np.array(C)))
-    y_model = simulate_multimodel([(m.A, m.B, m.C) for m in models], centers, sigma, u)
+        point = (float(centers[i]), float(d_fit[i])) if d_fit is not None else None
+        models.append(FittedModel(np.array(A, dtype=float), np.array(B) * ys / us, np.array(C), point))
+    y_model = simulate_multimodel([(m.A, m.B, m.C) for m in models], centers, sigma, u,
+                                  [m.offsets for m in models] if settings.offsets else None)
     shares = activation_values(np.concatenate([[u[0]], u[:n_train - 1]]), centers, sigma).mean(axis=0)
     ident = Identified(tuple(models), tuple(float(c) for c in centers), float(sigma), n_train, y_model, record,
                        int(stats.get("iter_count", -1)), str(stats.get("return_status", "?")), build_time,

@@ -30,6 +30,7 @@ class IdentificationSpec:
     orders: tuple[int, ...] | None = None  # None: the orders of the spec's partial_models
     nrmse_max: float = 0.1
     fit_centers: bool = False
+    offsets: bool = False  # fit an output offset per model: operating points (u0 = center, y0)
     validation_fraction: float = 0.3
     max_pole: float = 0.9995
     initial: str = "arx"
@@ -48,7 +49,7 @@ def read_identification(doc: Located, text: str = "", base: tuple[str, ...] = ("
     r = Checker(doc, text)
     if r.get(base) is MISSING:
         return None, []
-    d = r.mapping(base, "a mapping {orders, nrmse_max, fit_centers, validation_fraction, max_pole, initial, "
+    d = r.mapping(base, "a mapping {orders, nrmse_max, fit_centers, offsets, validation_fraction, max_pole, initial, "
                         "max_iter, excite}", empty_ok=True)
     if d is None:
         return None, r.problems
@@ -79,12 +80,13 @@ def read_identification(doc: Located, text: str = "", base: tuple[str, ...] = ("
             r.fail(base + ("max_pole",), f"is {v:g}", "a pole radius bound in (0, 1)")
             v = None
         kw["max_pole"] = v
-    if "fit_centers" in d:
-        if not isinstance(d["fit_centers"], bool):
-            r.fail(base + ("fit_centers",), f"is {kind(d['fit_centers'])}", "true or false")
-            ok = False
-        else:
-            kw["fit_centers"] = d["fit_centers"]
+    for flag in ("fit_centers", "offsets"):
+        if flag in d:
+            if not isinstance(d[flag], bool):
+                r.fail(base + (flag,), f"is {kind(d[flag])}", "true or false")
+                ok = False
+            else:
+                kw[flag] = d[flag]
     if "initial" in d:
         if d["initial"] not in INITIALS:
             r.fail(base + ("initial",), f"is {kind(d['initial'])}",
