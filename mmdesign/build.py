@@ -68,6 +68,10 @@ class _Lib:
         self.init.argtypes, self.init.restype = [ctypes.c_void_p], None
         self.set_comp = getattr(self.dll, f"{name}_set_compensation")
         self.set_comp.argtypes, self.set_comp.restype = [ctypes.c_void_p, ctypes.c_int32], ctypes.c_int32
+        self.reset_fn = getattr(self.dll, f"{name}_reset")
+        self.reset_fn.argtypes, self.reset_fn.restype = [ctypes.c_void_p, real, real], None
+        self.track_fn = getattr(self.dll, f"{name}_track")
+        self.track_fn.argtypes, self.track_fn.restype = [ctypes.c_void_p, real, real], None
         self.step_fn = getattr(self.dll, f"{name}_step")
         self.step_fn.argtypes = [ctypes.c_void_p, real, real, ctypes.POINTER(Out)]
         self.step_fn.restype = None

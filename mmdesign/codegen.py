@@ -14,6 +14,7 @@ from .codes import COMPENSATION, STATUS, UNIT_ROUNDOFF
 from .version import __version__
 from .design import Design
 from .design.lq import law_offset
+from .reference import equilibrium_gain, equilibrium_offset, recovery_samples
 from .spec import Units
 from .switching import uses_cost
 from .templating import c_literal, environment
@@ -85,7 +86,9 @@ def context(d: Design, precision: str | None = None) -> dict:
                        "C": m.C.tolist(), "kx": lq.k_x.tolist(),
                        # a model at an operating point: its affine terms (docs/method.md, "Operating points")
                        "a": m.a.tolist() if m.affine else None, "c0": m.c0,
-                       "u_off": law_offset(lq, m) if m.affine else 0.0})
+                       "u_off": law_offset(lq, m) if m.affine else 0.0,
+                       "xeq": equilibrium_gain(m).tolist(),
+                       "xoff": equilibrium_offset(m).tolist() if m.affine else None})
     assert np.count_nonzero(g.Ebar[:-1]) == 0, "E-bar is -e_(n+1)/F by eq. (32)"
     ctrl, sup = spec.controller, spec.supervisor
     return {
@@ -115,6 +118,7 @@ def context(d: Design, precision: str | None = None) -> dict:
         "bank": [{"K": b.K.tolist(), "rho": b.spectral_radius} for b in d.bank],
         "u_min_text": f"{ctrl.u_min:g}", "u_max_text": f"{ctrl.u_max:g}",
         "unit": _unit_texts(spec.units),
+        "u_safe": ctrl.safe_input, "u_safe_text": f"{ctrl.safe_input:g}", "max_hold": int(ctrl.max_hold), "recover": recovery_samples(d),
     }
 
 

@@ -34,6 +34,7 @@ MAX_PLANT_STATES = 32
 MAX_RK_STEPS = 10_000
 DEFAULT_TOLERANCE = 1e-10  # cvodes abstol and reltol
 DEFAULT_RK_STEPS = 4
+DEFAULT_MAX_HOLD = 50  # controller.max_hold: lost samples in a row before u_safe
 
 C_KEYWORDS = frozenset(
     "auto break case char const continue default do double else enum extern float for goto if inline int "
@@ -275,9 +276,18 @@ CONTROLLER = (
         "the first activations", _num(), required=True, symbol="u(-1)",
         expected="the input u(-1) before the first sample", check_only="within [u_min, u_max]"),
     Key("input_limit", "number in (0, 1e30]", "a y_meas or y_ref that is NaN, infinite or beyond +-input_limit "
-        "(output units) is an invalid input: u(k) = u(k-1), the state is held and `STATUS_INPUT_INVALID` is raised "
-        "(finite but huge values would overflow inside the observer)", _num(exclusiveMinimum=0, maximum=1e30),
-        default=1e9, default_doc="`1e9`"),
+        "(output units) is an invalid input (`STATUS_INPUT_INVALID`; finite but huge values would overflow inside "
+        "the observer): a lost y_meas is replaced by the observer's prediction, a lost y_ref by the last valid one "
+        "(see `max_hold`)", _num(exclusiveMinimum=0, maximum=1e30), default=1e9, default_doc="`1e9`"),
+    Key("max_hold", "integer >= 1, samples", "after this many invalid y_meas in a row the sensor is lost: u = "
+        "`u_safe` and `STATUS_SENSOR_LOST` latch until a valid sample and `<name>_reset()`. Before that the "
+        "controller runs on the observer's prediction of y (applied u, no innovation, f-hat held; "
+        "docs/firmware.md, \"Sensor loss and state integrity\") with `STATUS_ESTIMATE_INVALID`, which stays set "
+        "for ceil(ln 100 / -ln sqrt(1 - 2 alpha)) samples after the sensor is back", _int(1, MAX_STEPS),
+        default=DEFAULT_MAX_HOLD),
+    Key("u_safe", "number in [`u_min`, `u_max`], input units", "the input of a lost sensor and of a corrupted "
+        "(non-finite) state (`STATUS_STATE_INVALID`, latched until `<name>_reset()`)", _num(),
+        default_doc="`u_min`", check_only="within [u_min, u_max]"),
 )
 
 _COST_ONLY = "; `prediction` and `fictitious_reference` only, and required by them"

@@ -49,9 +49,9 @@ DEVIATIONS = (
               "<NAME>_N (the order n of the compact multimodel) is part of the documented header API for "
               "the integrator's own buffers, even where the library itself does not use it."),
     Deviation("15.5", r"^\s*return;",
-              "The early return of an invalid sample (NaN, infinite or out-of-range measurement) keeps the "
-              "hold-and-flag path short and visible at the top of the step; a single exit would nest the "
-              "whole step inside one condition."),
+              "The early return of a corrupted state (STATUS_STATE_INVALID: u_safe, flag) keeps that path "
+              "short and visible at the top of the step; a single exit would nest the whole step inside "
+              "one condition."),
 )
 
 

@@ -22,8 +22,11 @@ reproduce sample by sample, in the same named blocks and the same order as
 8. observer update, factored eq. (25): z(k+1) = P(k+1) w + K-bar (y(k) - C-bar(k) x-hat(k)),
    P(k+1) = I + E-bar C-bar(k+1) of rank one
 
-A y(k) or y_c(k) that is NaN or beyond +-input_limit leaves the state unchanged and holds
-u(k) = u(k-1) (finite but huge values would overflow inside the observer).
+Guard (issue 21, docs/firmware.md "Sensor loss and state integrity"): a y(k) that is NaN or beyond
++-input_limit is replaced by the prediction C-bar(k) x-hat(k), x-hat(k) = [z(k); the last f-hat]
+(no innovation, detector held); an invalid y_c(k) by the last valid one; controller.max_hold lost
+samples in a row give u_safe and a latched SENSOR_LOST; a non-finite state gives u_safe and a
+latched STATE_INVALID (finite but huge values would overflow inside the observer).
 """
 from __future__ import annotations
 
@@ -36,11 +39,12 @@ import casadi as ca
 import numpy as np
 
 from . import progress
-from .codes import MODES, STATUS_INPUT_INVALID, STATUS_INTEGRATOR_HELD, STATUS_SATURATED
+from .codes import (MODES, STATUS_ESTIMATE_INVALID, STATUS_INPUT_INVALID, STATUS_INTEGRATOR_HELD, STATUS_SATURATED,
+                    STATUS_SENSOR_LOST, STATUS_STATE_INVALID)
 from .design import Design
 from .design.lq import law_offset
 from .detector import STATE_SIZE, step_detector
-from .model import activations, initial_plant_state, plant_functions
+from .model import activation_function, activations, initial_plant_state, plant_functions
 from .spec import Scenario
 from .switching import uses_cost
 
@@ -57,6 +61,9 @@ def mode_code(mode: bool | str) -> int:
 def modes(d: Design) -> tuple[str, ...]:
     """The compensation modes a design supports: gated only with a calibrated detector."""
     return ("always", "off", "gated") if d.detector is not None else ("always", "off")
+
+
+GUARD_SIZE = 5
 
 
 @dataclass(frozen=True)
@@ -106,8 +113,15 @@ class StateLayout:
         return self.u_prev + 4 + 2 * self.Nm
 
     @property
-    def size(self) -> int:
+    def guard(self) -> int:
+        """Guard block (issue 21): invalid samples of y in a row, sensor lost, state invalid, samples
+        left until the estimate counts as re-converged, the last valid reference (GUARD_SIZE
+        entries from here)."""
         return self.det + STATE_SIZE
+
+    @property
+    def size(self) -> int:
+        return self.guard + GUARD_SIZE
 
 
 def initial_state(d: Design) -> np.ndarray:
@@ -123,6 +137,64 @@ def initial_state(d: Design) -> np.ndarray:
     return s
 
 
+def recovery_samples(d: Design) -> int:
+    """Samples after the sensor comes back during which the estimate counts as not re-converged:
+    the certified bound of the observer error, which contracts by sqrt(1 - 2 alpha) per sample
+    (eq. (23)), falls 100-fold in this many samples."""
+    rate = float(np.sqrt(1.0 - 2.0 * d.observer.alpha))
+    return max(1, int(np.ceil(np.log(100.0) / -np.log(rate))))
+
+
+def reset_state(d: Design, y_meas: float, u_applied: float) -> np.ndarray:
+    """The state of a bumpless re-initialisation at the measured y and the applied u (the C's
+    ``<name>_reset``): every partial model at its equilibrium under u, x_i = (I - A_i)^-1 (B_i u + a_i)
+    (0 where A_i has an eigenvalue 1; a_i = 0 but for a model at an operating point); f-hat =
+    (y - sum_i mu_i(u) (C_i x_i + c0_i)) / F; the controller of the largest activation applied, the
+    integrators set so that the laws give u (``transfer: none``: the applied law's); criteria
+    (1 - mu(u) for the activation rules), detector and guard cleared, the detector's baseline at f-hat."""
+    mm, models = d.mm, d.spec.partial_models
+    lay = StateLayout(mm.n, mm.Nm)
+    s = initial_state(d)
+    mu = np.array(activation_function(mm)(u_applied), dtype=float).ravel()
+    x = np.concatenate([equilibrium_gain(m) * u_applied + (equilibrium_offset(m) if m.affine else 0.0)
+                        for m in models])
+    c0 = [m.c0 if m.affine else 0.0 for m in models]
+    y_model = sum(mu[i] * (float(m.C @ x[blk]) + c0[i]) for i, (m, blk) in enumerate(zip(models, mm.blocks)))
+    y_off = sum(mu[i] * c0[i] for i in range(mm.Nm))
+    f0 = (y_meas - y_model) / mm.F
+    s[lay.z] = np.concatenate([x, [f0 + float(d.observer.Ebar[-1]) * (y_meas - y_off)]])
+    a = int(np.argmax(mu))
+    e = [-(u_applied - (law_offset(g, m) if m.affine else 0.0) + float(g.k_x @ x[blk])) / g.k_e
+         for g, blk, m in zip(d.bank, mm.blocks, models)]  # law i gives u
+    s[lay.e] = e if d.spec.supervisor.transfer == "bumpless" else e[a]  # none: one shared e, the applied law's
+    s[lay.u_prev], s[lay.f_hat], s[lay.active] = u_applied, f0, a
+    if not uses_cost(d.spec.supervisor.criterion):
+        s[lay.J] = 1.0 - mu
+    det = lay.det
+    s[det:det + 3] = f0  # b, b_s, b_f
+    s[det + 8] = y_meas  # the previous reference: unknown, taken as y
+    s[lay.guard + 4] = y_meas  # the last valid reference, likewise
+    return s
+
+
+def equilibrium_offset(m) -> np.ndarray:
+    """(I - A_i)^-1 a_i, the equilibrium states that the affine term of a model at an operating point
+    adds; 0 when I - A_i is singular."""
+    M = np.eye(m.n) - m.A
+    if abs(np.linalg.det(M)) < 1e-12:
+        return np.zeros(m.n)
+    return np.linalg.solve(M, m.a)
+
+
+def equilibrium_gain(m) -> np.ndarray:
+    """(I - A_i)^-1 B_i, the states of partial model i per unit of a constant u; 0 when I - A_i is
+    singular (an integrating model has no equilibrium)."""
+    M = np.eye(m.n) - m.A
+    if abs(np.linalg.det(M)) < 1e-12:
+        return np.zeros(m.n)
+    return np.linalg.solve(M, m.B)
+
+
 def controller_step(d: Design) -> ca.Function:
     """The controller of one sample k as a CasADi SX function (see the module docstring).
 
@@ -130,23 +202,69 @@ def controller_step(d: Design) -> ca.Function:
     ``ftc`` is the compensation mode code (:data:`MODES`): 1 the paper's always-on compensation,
     0 the nominal bank (--no-ftc), 2 compensation gated by the fault detector.
     """
+    return _controller(d, manual=False)
+
+
+def controller_track(d: Design) -> ca.Function:
+    """One sample of manual mode, the C's ``<name>_track`` (docs/firmware.md, "Manual mode"):
+    ``track(s, y_meas, u_applied, ftc) -> (s_next, u, f_hat, active, status, xhat, u_i, J, detected)``.
+
+    The blocks of :func:`controller_step` run with u(k) = u_applied (the u the operator or an outer
+    loop applied) instead of the supervisor's: the observer predicts with it, the supervisor keeps
+    its rule, and every integrator is back-calculated so that its law gives u_applied one sample
+    ahead: law i with e_i(k) + T (y_c - y~(k)) gives u_applied, y_c the last valid reference (the
+    reference of manual mode, which the detector and the criteria see too). So the first automatic
+    sample after it gives u_applied but for the change of x-hat and y~ in one sample. A u_applied
+    that is NaN or infinite is taken as u(k-1) (INPUT_INVALID). The outputs are those of the step,
+    u the applied one."""
+    return _controller(d, manual=True)
+
+
+def _controller(d: Design, manual: bool) -> ca.Function:
     mm, ctrl = d.mm, d.spec.controller
     n, Nm, T, F = mm.n, mm.Nm, mm.T, mm.F
     lay = StateLayout(n, Nm)
     s = ca.SX.sym("s", lay.size)
-    y, yc, ftc = ca.SX.sym("y_meas"), ca.SX.sym("y_ref"), ca.SX.sym("ftc")
+    y_in, ftc = ca.SX.sym("y_meas"), ca.SX.sym("ftc")
+    second = ca.SX.sym("u_applied" if manual else "y_ref")
     z, u_prev, J_prev = s[lay.z], s[lay.u_prev], s[lay.J]
     e_prev = [s[lay.e][i] for i in range(Nm)]
 
-    # 1. x-hat(k) = z(k) - E-bar y(k), eq. (14): only the fault entry of E-bar is nonzero. Models at
-    #    operating points: y(k) less the known output offsets sum_i mu_i(u(k-1)) c0_i
+    # 0. guard (issue 21): a y(k) that is NaN or beyond +-input_limit is a lost sample, the observer's
+    # prediction C-bar(k) x-hat(k) stands in for it; an invalid y_c(k) is the last valid one
+    g = s[lay.guard:lay.guard + GUARD_SIZE]
+    y_ok = ca.fabs(y_in) <= ctrl.input_limit  # false for NaN
+    if manual:
+        second_ok = ca.fabs(second) < ca.inf  # u_applied finite
+        u_applied = ca.if_else(second_ok, second, u_prev)
+        yc = g[4]  # the detector sees the last valid reference
+    else:
+        second_ok = ca.fabs(second) <= ctrl.input_limit
+        yc = ca.if_else(second_ok, second, g[4])
+    hold = ca.if_else(y_ok, 0.0, ca.fmin(g[0] + 1.0, float(ctrl.max_hold)))
+    lost = ca.logic_or(g[1] > 0.5, hold >= ctrl.max_hold)  # SENSOR_LOST: u_safe, integrators held
     mu_prev = activations(u_prev, mm.centers, mm.sigma)
-    xhat = ca.vertcat(z[:n], z[n] - float(d.observer.Ebar[-1]) * (y - _output_offset(d, mu_prev)))
+
+    # 1. x-hat(k) = z(k) - E-bar y(k), eq. (14): only the fault entry of E-bar is nonzero. Models at
+    #    operating points: y(k) less the known output offsets sum_i mu_i(u(k-1)) c0_i. A lost sample
+    #    keeps the last f-hat and takes y(k) = C-bar(k) x-hat(k) (with the offsets), eq. (10)
+    y_est = z[n] - float(d.observer.Ebar[-1]) * (y_in - _output_offset(d, mu_prev))
+    xhat = ca.vertcat(z[:n], ca.if_else(y_ok, y_est, s[lay.f_hat]))
     f_hat = xhat[n]
+    c_pred = _blocks(d, xhat, u_prev)[0]
+    y_pred = F * f_hat
+    for i in range(Nm):
+        y_pred = y_pred + mu_prev[i] * c_pred[i]
+    y = ca.if_else(y_ok, y_in, y_pred)
 
     # 2. detector and regulated output, eqs. (47)-(49): y(k) - F f-hat(k) with compensation (ftc = 1),
-    #    y(k) without (0), y(k) - F (f-hat(k) - b_s) while the detector reports a fault (2, gated)
-    det_next, detected, comp = step_detector(d.detector, s[lay.det:lay.det + STATE_SIZE], f_hat, yc)
+    #    y(k) without (0), y(k) - F (f-hat(k) - b_s) while the detector reports a fault (2, gated); the
+    #    detector waits for a measurement
+    q = s[lay.det:lay.det + STATE_SIZE]
+    det_next, detected, comp = step_detector(d.detector, q, f_hat, yc)
+    det_next = ca.if_else(y_ok, det_next, q)
+    detected = ca.if_else(y_ok, detected, q[5])
+    comp = ca.if_else(y_ok, comp, q[9])
     correction = ca.if_else(ftc == 2, comp, ca.if_else(ftc == 1, f_hat, 0.0))
     y_tilde = y - F * correction
 
@@ -158,17 +276,27 @@ def controller_step(d: Design) -> ca.Function:
     u_i = _laws(d, xhat, e_new)
 
     # 5. supervisor: the candidate has the smallest J_i(k-1); then anti-windup by conditional
-    #    integration, u(k) = sat(u_active(k)) (52), and the transfer of the integrators
+    #    integration, u(k) = sat(u_active(k)) (52), and the transfer of the integrators (manual mode:
+    #    u(k) = u_applied, every integrator back-calculated to it)
     sel = _supervisor(d, J_prev, s[lay.active], s[lay.since], mu_prev, u_i)
-    u_held = sel.u + sel.k_e * delta_e  # the applied law with e(k) = e(k-1)
-    windup = ca.logic_or(ca.logic_and(u_held > ctrl.u_max, sel.u > u_held),
-                         ca.logic_and(u_held < ctrl.u_min, sel.u < u_held))
-    e_int = [ca.if_else(windup, ep, en) for ep, en in zip(e_prev, e_new)]
-    u_law = [ca.if_else(windup, ui + g.k_e * delta_e, ui) for ui, g in zip(u_i, d.bank)]
-    u_unsat = ca.if_else(windup, u_held, sel.u)
-    u = ca.fmin(ca.fmax(u_unsat, ctrl.u_min), ctrl.u_max)
-    saturated = ca.logic_or(u_unsat > ctrl.u_max, u_unsat < ctrl.u_min)
-    e_next = _transfer(d, e_int, u_law, u)
+    if manual:
+        windup, saturated = ca.SX(0), ca.SX(0)
+        u_law, u = u_i, u_applied
+        # every law i gives u with e_i(k) + T (y_c - y~(k)), the next sample's increment at the last
+        # reference: the first automatic sample gives u_applied
+        e_next = [(ei + (ul - u) / gi.k_e) - delta_e for ei, ul, gi in zip(e_new, u_law, d.bank)]
+        if d.spec.supervisor.transfer == "none":  # one shared e: the applied law's
+            e_next = [_pick(e_next, sel.active)] * Nm
+    else:
+        u_held = sel.u + sel.k_e * delta_e  # the applied law with e(k) = e(k-1)
+        windup = ca.logic_or(ca.logic_and(u_held > ctrl.u_max, sel.u > u_held),
+                             ca.logic_and(u_held < ctrl.u_min, sel.u < u_held))
+        e_int = [ca.if_else(windup, ep, en) for ep, en in zip(e_prev, e_new)]
+        u_law = [ca.if_else(windup, ui + gi.k_e * delta_e, ui) for ui, gi in zip(u_i, d.bank)]
+        u_unsat = ca.if_else(windup, u_held, sel.u)
+        u = ca.if_else(lost, ctrl.safe_input, ca.fmin(ca.fmax(u_unsat, ctrl.u_min), ctrl.u_max))
+        saturated = ca.logic_or(u_unsat > ctrl.u_max, u_unsat < ctrl.u_min)
+        e_next = [ca.if_else(lost, ep, en) for ep, en in zip(e_prev, _transfer(d, e_int, u_law, u))]
 
     # 6. per-model signals of sample k
     mu_now = activations(u, mm.centers, mm.sigma)
@@ -177,24 +305,41 @@ def controller_step(d: Design) -> ca.Function:
     # 7. criteria
     S_next, J_next = _criteria(d, s[lay.S], mu_now, c, u, u_law, y_tilde, yc)
 
-    # 8. observer update, eqs. (14), (25) factored: z(k+1) = P(k+1) w + K-bar (y(k) - C-bar(k) x-hat(k))
+    # 8. observer update, eqs. (14), (25) factored: z(k+1) = P(k+1) w + K-bar (y(k) - C-bar(k) x-hat(k));
+    #    no innovation for a lost sample (y is the prediction)
     z_next = _observer_update(d, xhat, w, c, cw, mu_prev, mu_now, y)
 
-    s_next = ca.vertcat(z_next, *e_next, u, f_hat, sel.active, sel.since, S_next, J_next, det_next)
+    # guard block: ESTIMATE_INVALID while predicting and for recovery_samples() after
+    recover = ca.if_else(y_ok, ca.fmax(g[3] - 1.0, 0.0), float(recovery_samples(d)))
+    s_next = ca.vertcat(z_next, *e_next, u, f_hat, sel.active, sel.since, S_next, J_next, det_next,
+                        hold, lost, 0.0, recover, yc if not manual else g[4])
     # the integrator is held by conditional integration, or (bumpless) back-calculated to the limit
     held_e = ca.logic_or(windup, saturated) if d.spec.supervisor.transfer == "bumpless" else windup
-    status = saturated * STATUS_SATURATED + held_e * STATUS_INTEGRATOR_HELD
+    status = (saturated * STATUS_SATURATED + held_e * STATUS_INTEGRATOR_HELD + lost * STATUS_SENSOR_LOST
+              + ca.logic_not(ca.logic_and(y_ok, second_ok)) * STATUS_INPUT_INVALID
+              + ca.logic_or(ca.logic_not(y_ok), recover > 0.0) * STATUS_ESTIMATE_INVALID)
 
-    # 0. check the inputs (the C does it first and returns): a y(k) or y_c(k) that is NaN, infinite or
-    #    beyond the input limit holds u(k) = u(k-1) and leaves the state unchanged
-    valid = ca.logic_and(ca.fabs(y) <= ctrl.input_limit, ca.fabs(yc) <= ctrl.input_limit)  # false for NaN
-    held = lambda a, b: ca.if_else(valid, a, b)  # noqa: E731
-    outs = [held(s_next, s), held(u, u_prev), held(f_hat, s[lay.f_hat]), held(sel.active, s[lay.active]),
-            held(status, STATUS_INPUT_INVALID), held(xhat, z), held(ca.vertcat(*u_law), ca.SX.zeros(Nm)),
-            held(J_next, J_prev), held(detected, s[lay.det + 5])]
-    return ca.Function("controller_step", [s, y, yc, ftc], outs,
-                       ["s", "y_meas", "y_ref", "ftc"], ["s_next", "u", "f_hat", "active", "status", "xhat",
-                                                         "u_i", "J", "detected"])
+    # a state that is not finite (or was not, since the last _reset): u_safe, STATE_INVALID, latched
+    state_ok = g[2] < 0.5
+    for i in range(lay.size):
+        state_ok = ca.logic_and(state_ok, ca.fabs(s[i]) < ca.inf)
+    s_bad = ca.vertcat(s[:lay.guard + 2], 1.0, s[lay.guard + 3:])
+    ok = lambda a, b: ca.if_else(state_ok, a, b)  # noqa: E731
+    outs = [ok(s_next, s_bad), ok(u, ctrl.safe_input), ok(f_hat, s[lay.f_hat]), ok(sel.active, s[lay.active]),
+            ok(status, STATUS_STATE_INVALID), ok(xhat, z), ok(ca.vertcat(*u_law), ca.SX.zeros(Nm)),
+            ok(J_next, J_prev), ok(detected, s[lay.det + 5])]
+    name = "controller_track" if manual else "controller_step"
+    return ca.Function(name, [s, y_in, second, ftc], outs,
+                       ["s", "y_meas", "u_applied" if manual else "y_ref", "ftc"],
+                       ["s_next", "u", "f_hat", "active", "status", "xhat", "u_i", "J", "detected"])
+
+
+def _pick(values: list, index: ca.SX) -> ca.SX:
+    """values[index] for a symbolic index."""
+    out = values[0]
+    for i in range(1, len(values)):
+        out = ca.if_else(index == i, values[i], out)
+    return out
 
 
 def _laws(d: Design, xhat: ca.SX, e: list) -> list:
@@ -315,6 +460,17 @@ def _observer_update(d: Design, xhat: ca.SX, w: list, c: list, cw: list, mu_prev
                         for i in range(n + 1)])
 
 
+def _predict(d: Design, xhat: ca.SX, u: ca.SX) -> ca.SX:
+    """z(k+1) without a measurement: eq. (25) with no innovation, P(k+1) (A-bar x-hat(k) + B-bar u(k)),
+    P(k+1) = I + E-bar C-bar(k+1) from mu(u(k)); x-hat(k) carries the last f-hat."""
+    mm = d.mm
+    E = ca.DM(d.observer.Ebar)
+    mu = activations(u, mm.centers, mm.sigma)
+    C_next = sum((mu[i] * ca.DM(mm.Cbar[i]).T for i in range(mm.Nm)), ca.SX.zeros(1, mm.n + 1))
+    P = ca.DM.eye(mm.n + 1) + ca.mtimes(E, C_next)  # eq. (17)
+    return ca.mtimes(P, ca.mtimes(ca.DM(mm.Abar), xhat) + ca.DM(mm.Bbar) * u)
+
+
 class Plant(Protocol):
     """A plant for the closed loop: output y_true(x(k), u(k-1)) and update x(k+1) = f(x(k), u(k))."""
 
@@ -421,17 +577,20 @@ def _trajectory(rows: np.ndarray, n1: int, nx: int, Nm: int, meta: dict) -> Traj
                       xhat, x, J, u_i, meta, detected=detected.astype(int))
 
 
-def simulate(d: Design, scenario: Scenario, ftc: bool | str = True, plant: Plant | None = None) -> Trajectory:
+def simulate(d: Design, scenario: Scenario, ftc: bool | str = True, plant: Plant | None = None,
+             noise: np.ndarray | None = None) -> Trajectory:
     """Python reference run of a scenario: the closed-loop step mapped over all samples (mapaccum).
 
     The samples are run in chunks of at most 2048 by one mapaccum Function (and one more for the
-    remainder), the closed-loop state carried from chunk to chunk. Building a single mapaccum over
+    remainder), the closed-loop state carried from chunk to chunk. ``noise`` replaces the scenario's
+    measurement noise (NaN there is a lost sample: y_meas = NaN). Building a single mapaccum over
     the whole run costs time superlinear in its length (about 7 s for 10^5 samples); the chunks
     evaluate the same SX step on the same doubles in the same order, so the result is identical.
     """
     chunk = 2048
     plant = plant or MultimodelPlant(d)
-    y_ref, f, noise = scenario_signals(scenario)
+    y_ref, f, sc_noise = scenario_signals(scenario)
+    noise = sc_noise if noise is None else np.asarray(noise, dtype=float)
     dist = scenario.disturbance_signal()
     step = closed_loop_step(d, plant)
     w = np.concatenate([plant.initial_state(scenario), [d.spec.controller.u_initial], initial_state(d)])
@@ -459,10 +618,11 @@ class StepController(Protocol):
 
 
 def simulate_with(controller: StepController, d: Design, scenario: Scenario, ftc: bool | str = True,
-                  plant: Plant | None = None, backend: str = "c") -> Trajectory:
+                  plant: Plant | None = None, backend: str = "c", noise: np.ndarray | None = None) -> Trajectory:
     """Closed loop with an external controller against the same plant and signals as :func:`simulate`."""
     plant = plant or MultimodelPlant(d)
-    y_ref, f, noise = scenario_signals(scenario)
+    y_ref, f, sc_noise = scenario_signals(scenario)
+    noise = sc_noise if noise is None else np.asarray(noise, dtype=float)
     dist = scenario.disturbance_signal()
     out_f, upd_f = plant.output(), plant.update()
     x = plant.initial_state(scenario)

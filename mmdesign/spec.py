@@ -20,7 +20,7 @@ from .errors import Problem, SpecError
 from .identify.settings import IdentificationSpec, read_identification
 # The documented size limits (docs/spec.md) and choices are the key registry's, re-exported here.
 # Beyond the limits the LMI design is slow and the generated tables large; they are refused.
-from .keys import (C_KEYWORDS, COMPENSATION_MODES, FAULT_SHAPES, MAX_MODELS, MAX_NAME,  # noqa: F401
+from .keys import (C_KEYWORDS, COMPENSATION_MODES, DEFAULT_MAX_HOLD, FAULT_SHAPES, MAX_MODELS, MAX_NAME,  # noqa: F401
                    MAX_ORDER, MAX_STEPS, MAX_UNIT, PRECISIONS, SHAPE_PARAMS, SYNTHESES, UNIT_KEYS, spec_key_sets,
                    spec_required_what)
 from .model import OperatingPoint, PartialModel, augmented_modes, augmented_pair, pbh_unreachable
@@ -63,6 +63,13 @@ class ControllerSpec:
     u_max: float
     u_initial: float
     input_limit: float = 1e9  # |y_meas| or |y_ref| beyond it is an invalid input, like NaN
+    max_hold: int = DEFAULT_MAX_HOLD  # consecutive invalid samples after which u = u_safe, SENSOR_LOST
+    u_safe: float | None = None  # the safe input of a lost sensor or a corrupted state; None: u_min
+
+    @property
+    def safe_input(self) -> float:
+        """u_safe, or u_min when the spec does not give it."""
+        return self.u_min if self.u_safe is None else self.u_safe
 
 
 @dataclass(frozen=True)
@@ -750,15 +757,28 @@ def _read_controller(ck: Checker, models: tuple[PartialModel, ...] | None) -> Co
     if "input_limit" in ck.get(base):
         limit = ck.number(base + ("input_limit",), low=0.0, low_open=True, high=1e30,
                           what="an input limit > 0 (output units), at most 1e30")
+    max_hold = DEFAULT_MAX_HOLD
+    if "max_hold" in ck.get(base):
+        max_hold = ck.integer(base + ("max_hold",), low=1, high=MAX_STEPS,
+                              what="a number of samples >= 1 (invalid samples before u_safe)")
+    u_safe = None
+    if "u_safe" in ck.get(base):
+        u_safe = ck.number(base + ("u_safe",), what="a finite safe input within [u_min, u_max]")
+        if u_safe is None:
+            ok = False
     if u_min is not None and u_max is not None and u_min >= u_max:
         ck.fail(base + ("u_max",), f"u_max = {u_max:g} is not above u_min = {u_min:g}", "u_min < u_max")
         ok = False
     elif u0 is not None and u_min is not None and u_max is not None and not u_min <= u0 <= u_max:
         ck.fail(base + ("u_initial",), f"is {u0:g}, outside the limits", f"u_initial in [{u_min:g}, {u_max:g}]")
         ok = False
-    if not ok or None in (R, u_min, u_max, u0, limit) or len(Qs) != len(models or ()):
+    if u_safe is not None and u_min is not None and u_max is not None and u_min < u_max \
+            and not u_min <= u_safe <= u_max:
+        ck.fail(base + ("u_safe",), f"is {u_safe:g}, outside the limits", f"u_safe in [{u_min:g}, {u_max:g}]")
+        ok = False
+    if not ok or None in (R, u_min, u_max, u0, limit, max_hold) or len(Qs) != len(models or ()):
         return None
-    return ControllerSpec(tuple(Qs), R, u_min, u_max, u0, limit)  # type: ignore[arg-type]
+    return ControllerSpec(tuple(Qs), R, u_min, u_max, u0, limit, max_hold, u_safe)  # type: ignore[arg-type]
 
 
 def _check_stabilisable(ck: Checker, models: tuple[PartialModel, ...], T: float) -> None:

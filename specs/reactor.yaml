@@ -36,7 +36,9 @@ controller:
   u_min: 0.0                # W
   u_max: 250.0              # W
   u_initial: 0.0
-  input_limit: 1000.0       # K: a reading beyond +-1000 K is a broken sensor, handled like NaN (u held)
+  input_limit: 1000.0       # K: a reading beyond +-1000 K is a broken sensor, handled like NaN (lost sample)
+  max_hold: 50              # samples (100 min) of invalid readings before u = u_safe and SENSOR_LOST
+  u_safe: 0.0               # W: heating off while the sensor is lost or the state is corrupted
 supervisor: {criterion: activation, transfer: bumpless, hysteresis: 0.3, dwell: 3}   # argmax mu with hysteresis and dwell; every integrator tracks the applied u
 scenarios:
   - name: step_fault

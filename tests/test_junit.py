@@ -83,8 +83,8 @@ def test_a_broken_compensation_fails_exactly_the_compensated_cases(designs, tmp_
     the plant only once f-hat is nonzero, that is from the fault's start."""
     require_tool("gcc")
     d = designs["numerical"]
-    lib = _broken(d, tmp_path, "y_tilde = y_meas - (NUMERICAL_F * xhat[5]);",
-                  "y_tilde = y_meas - ((1.0 + 1e-6) * NUMERICAL_F * xhat[5]);")
+    lib = _broken(d, tmp_path, "y_tilde = y - (NUMERICAL_F * xhat[5]);",
+                  "y_tilde = y - ((1.0 + 1e-6) * NUMERICAL_F * xhat[5]);")
     monkeypatch.setattr(verify, "compiled_controller", lambda design, precision: lib)
     out = tmp_path / "numerical.xml"
     assert main(["verify", str(SPECS / "numerical.yaml"), "--junit", str(out)]) == 4  # written on failure too

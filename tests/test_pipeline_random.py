@@ -97,14 +97,14 @@ def test_measurement_beyond_the_input_limit_is_invalid(designs):
     s = initial_state(d)
     for y in (limit * 1.5, -limit * 1.5, 1e308):
         out = step(s, y, 0.2, 1.0)
-        assert int(out[4]) == STATUS_INPUT_INVALID and np.array_equal(np.array(out[0]).ravel(), s)
-    assert int(step(s, limit, 0.2, 1.0)[4]) != STATUS_INPUT_INVALID
+        assert int(out[4]) & STATUS_INPUT_INVALID and np.all(np.isfinite(np.array(out[0])))
+    assert not int(step(s, limit, 0.2, 1.0)[4]) & STATUS_INPUT_INVALID
     # the limit is the spec's: with input_limit 0.5, y = 0.6 is invalid and y = 0.4 is not
     small = dataclasses.replace(d, spec=dataclasses.replace(
         d.spec, controller=dataclasses.replace(d.spec.controller, input_limit=0.5)))
     step_small = controller_step(small)
     out = step_small(s, 0.6, 0.2, 1.0)
-    assert int(out[4]) == STATUS_INPUT_INVALID and np.array_equal(np.array(out[0]).ravel(), s)
-    assert int(step_small(s, 0.4, 0.2, 1.0)[4]) != STATUS_INPUT_INVALID
-    assert int(step_small(s, 0.4, 0.6, 1.0)[4]) == STATUS_INPUT_INVALID  # the reference is checked too
-    assert int(step(s, 0.6, 0.2, 1.0)[4]) != STATUS_INPUT_INVALID
+    assert int(out[4]) & STATUS_INPUT_INVALID and np.all(np.isfinite(np.array(out[0])))
+    assert not int(step_small(s, 0.4, 0.2, 1.0)[4]) & STATUS_INPUT_INVALID
+    assert int(step_small(s, 0.4, 0.6, 1.0)[4]) & STATUS_INPUT_INVALID  # the reference is checked too
+    assert not int(step(s, 0.6, 0.2, 1.0)[4]) & STATUS_INPUT_INVALID

@@ -95,17 +95,20 @@ def test_activations_are_finite_far_outside_the_centers():
             assert mu[0 if v < 0 else 1] == 1.0
 
 
-def test_non_finite_measurement_holds_u_and_state(designs):
+def test_non_finite_measurement_is_a_lost_sample_and_a_bad_reference_the_last_one(designs):
+    """Issue 21: a lost y(k) is replaced by the observer's prediction (f-hat held, the same u as a
+    measurement equal to that prediction would give); a lost y_c(k) by the last valid reference."""
     d = designs["numerical"]
     step = controller_step(d)
     s = initial_state(d)
     for _ in range(5):
         s = np.array(step(s, 0.1, 0.2, 1.0)[0]).ravel()
-    u_last = float(s[StateLayout(d.mm.n, d.mm.Nm).u_prev])
+    f_last = float(s[StateLayout(d.mm.n, d.mm.Nm).f_hat])
+    good = step(s, 0.1, 0.2, 1.0)
     for bad in (np.nan, np.inf, -np.inf):
-        for y, yc in ((bad, 0.2), (0.1, bad)):
-            out = step(s, y, yc, 1.0)
-            assert np.array_equal(np.array(out[0]).ravel(), s)  # observer not updated
-            assert float(out[1]) == u_last
-            assert int(out[4]) == STATUS_INPUT_INVALID
-            assert all(np.all(np.isfinite(np.array(o))) for o in out)
+        out = step(s, bad, 0.2, 1.0)
+        assert float(out[2]) == f_last  # f-hat held
+        assert int(out[4]) & STATUS_INPUT_INVALID and all(np.all(np.isfinite(np.array(o))) for o in out)
+        same_ref = step(s, 0.1, bad, 1.0)  # y_c replaced by the last valid one, 0.2
+        assert int(same_ref[4]) & STATUS_INPUT_INVALID
+        assert float(same_ref[1]) == float(good[1]) and float(same_ref[2]) == float(good[2])

@@ -39,7 +39,8 @@ def test_integrator_does_not_wind_up_at_the_actuator_limit(specs, designs):
 
 @pytest.mark.parametrize("name", SHIPPED)
 def test_no_output_is_ever_nan_with_bad_measurements(specs, designs, name):
-    """NaN and inf measurements in the middle of a run: u holds, nothing becomes NaN, the run goes on."""
+    """NaN and inf measurements in the middle of a run: they are flagged, nothing becomes NaN, u
+    stays within its limits, the run goes on."""
     from mmdesign.reference import controller_step, initial_state
 
     d = designs[name]
@@ -47,7 +48,6 @@ def test_no_output_is_ever_nan_with_bad_measurements(specs, designs, name):
     s = initial_state(d)
     rng = np.random.default_rng(0)
     ref = specs[name].scenarios[0].reference_signal()
-    u_prev = d.spec.controller.u_initial
     for k in range(300):
         y = float(rng.normal(ref[k], 0.01 * abs(ref[k]) + 1e-3))
         if k % 17 == 5:
@@ -56,8 +56,9 @@ def test_no_output_is_ever_nan_with_bad_measurements(specs, designs, name):
         vals = [np.array(o, dtype=float) for o in out]
         assert all(np.all(np.isfinite(v)) for v in vals), k
         if not np.isfinite(y):
-            assert float(out[1]) == u_prev and int(out[4]) == STATUS_INPUT_INVALID
-        s, u_prev = vals[0].ravel(), float(out[1])
+            assert int(out[4]) & STATUS_INPUT_INVALID
+        assert d.spec.controller.u_min <= float(out[1]) <= d.spec.controller.u_max
+        s = vals[0].ravel()
 
 
 @pytest.mark.slow
@@ -129,18 +130,19 @@ def test_c_switching_with_hysteresis_and_dwell_matches_python():
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name", SHIPPED)
-def test_c_holds_u_and_flags_non_finite_measurements(designs, libs, name):
-    """The compiled C, not only the reference: NaN/inf inputs hold u(k-1), raise the flag, no NaN out."""
+def test_c_flags_non_finite_measurements_and_outputs_no_nan(designs, libs, name):
+    """The compiled C, not only the reference: NaN/inf inputs raise the flag, f-hat is held, no NaN
+    out."""
     lib = libs[name]
     lib.reset(True)
     ref = designs[name].spec.scenarios[0].reference_signal()
-    u_prev = None
+    f_prev = None
     for k in range(60):
         y = [np.nan, np.inf, -np.inf, 1e300][k % 4] if k % 7 == 3 else 0.5 * ref[k]
         u, f_hat, active, status, xhat, u_i, J, _ = lib.step(y, ref[k])
         assert all(np.all(np.isfinite(v)) for v in (u, f_hat, xhat, u_i, J))
         if k % 7 == 3:
-            assert status == STATUS_INPUT_INVALID and u == u_prev
+            assert status & STATUS_INPUT_INVALID and f_hat == f_prev
         else:
             assert not status & STATUS_INPUT_INVALID
-        u_prev = u
+        f_prev = f_hat
