@@ -55,6 +55,8 @@ class Row:
     flash: int = 0
     ram: int = 0
     state_out: int = 0
+    state: int = 0  # sizeof(<name>_state_t) on the target
+    out: int = 0  # sizeof(<name>_out_t) on the target
     stack_static: int = 0
     stack_path: str = ""
     stack_all_static: bool = False
@@ -92,6 +94,7 @@ def measure(d, precision: str, build: Path, refs: dict) -> Row:
             f"{f.function} {f.qualifier}" for f in st.frames if f.qualifier != "static"))
     probe = target.stack_probe(d, co)
     row.stack_measured, row.state_out = probe.stack, probe.state + probe.out
+    row.state, row.out = probe.state, probe.out
     alone = target.elf_symbols(target.link_alone(co))
     row.heap = target.heap_symbols(alone)
     if row.heap:
@@ -180,7 +183,8 @@ def figures_json(rows: list[Row], designs: dict) -> str:
     for r in rows:
         entry = out.setdefault(r.spec, {"spec_sha256": designs[r.spec].spec.sha256, "rows": []})
         entry["rows"].append({"precision": r.precision, "flash": r.flash, "ram": r.ram,
-                              "stack": max(r.stack_static, r.stack_measured),
+                              "stack": max(r.stack_static, r.stack_measured), "stack_static": r.stack_static,
+                              "stack_measured": r.stack_measured, "state": r.state, "out": r.out,
                               "instructions": round(r.instructions)})
     return json.dumps(out, indent=2, sort_keys=True) + "\n"
 

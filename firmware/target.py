@@ -32,7 +32,7 @@ from types import ModuleType
 
 import numpy as np
 
-from mmdesign.build import FLOAT_FLAGS, STRICT_FLAGS
+from mmdesign.build import FLOAT_FLAGS, LIBRARY_FLAGS, STRICT_FLAGS
 from mmdesign.codegen import render
 from mmdesign.design import Design
 from mmdesign.model import initial_plant_state
@@ -201,12 +201,13 @@ def cross_object(d: Design, precision: str, folder: Path) -> ControllerObject:
     """Render and cross-compile ``d``'s controller to ``folder/<name>.o`` for Cortex-M4F.
 
     Flags: ``-mcpu=cortex-m4 -mthumb -mfloat-abi=hard -mfpu=fpv4-sp-d16 -O2 -std=c99``, the
-    strict warnings with ``-Wdouble-promotion -Werror``, ``-fstack-usage -fcallgraph-info=su``.
+    strict warnings with ``-Wdouble-promotion -Werror``, ``-Wpadded`` (``LIBRARY_FLAGS``),
+    ``-fstack-usage -fcallgraph-info=su``.
     """
     c_file, _ = write_sources(d, precision, folder)
     name = d.spec.name
     obj = folder / f"{name}.o"
-    cmd = ["arm-none-eabi-gcc", *pil.BASE_CFLAGS, *CROSS_WARNINGS, "-fstack-usage", "-fcallgraph-info=su",
+    cmd = ["arm-none-eabi-gcc", *pil.BASE_CFLAGS, *CROSS_WARNINGS, *LIBRARY_FLAGS, "-fstack-usage", "-fcallgraph-info=su",
            f"-I{folder}", "-c", str(c_file), "-o", str(obj)]
     checked(cmd, f"cross-compiling {c_file.name} ({precision})", cwd=folder)
     co = ControllerObject(name, precision, folder, c_file, obj)

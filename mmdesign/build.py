@@ -23,6 +23,9 @@ from .templating import environment
 STRICT_FLAGS = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Wpedantic", "-Wconversion", "-Wshadow", "-Wfloat-equal",
                 "-Werror"]
 FLOAT_FLAGS = ["-Wdouble-promotion"]
+LIBRARY_FLAGS = ["-Wpadded"]
+"""For the generated library itself (not the programs around it): its structs have no padding
+(the state puts every real before the 32-bit integers; the double out_t names its last 4 bytes)."""
 
 OUT_FIELDS = ("u", "f_hat", "active", "status", "xhat", "u_i", "J", "detected")
 """The fields of ``<name>_out_t`` in order; the ABI probe (templates/abi_probe.c.j2) reports their offsets."""
@@ -113,7 +116,7 @@ def build_library(sources: dict[str, str], d: Design, precision: str | None = No
     (folder / "abi_probe.c").write_text(probe)
     c_files = [folder / f for f in sources if f.endswith(".c")] + [folder / "abi_probe.c"]
     lib_path = folder / f"lib{name}.so"
-    extra = FLOAT_FLAGS if precision == "float" else []
+    extra = [*LIBRARY_FLAGS, *(FLOAT_FLAGS if precision == "float" else [])]
     compile_shared(c_files, folder, lib_path, extra)
     real = ctypes.c_float if precision == "float" else ctypes.c_double
     return CompiledController(_Lib(lib_path, name, d.mm.n + 1, d.mm.Nm, real), folder)

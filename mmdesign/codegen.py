@@ -7,6 +7,7 @@ round-trip form (``f`` suffix in float); the mode and status codes come from :mo
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 
@@ -14,6 +15,7 @@ from .codes import COMPENSATION, STATUS, UNIT_ROUNDOFF
 from .version import __version__
 from .design import Design
 from .design.lq import law_offset
+from .figures import firmware_figures, sampling_seconds, type_sizes
 from .reference import equilibrium_gain, equilibrium_offset, recovery_samples
 from .spec import Units
 from .switching import uses_cost
@@ -74,8 +76,9 @@ def exp_constants(precision: str) -> dict:
             "tiny": f"{math.exp(lo):.0e}", "bound": f"{EXP_BOUND[precision]:.2g}"}
 
 
-def context(d: Design, precision: str | None = None) -> dict:
-    """Template values of a design."""
+def context(d: Design, precision: str | None = None, firmware: Path | None = None) -> dict:
+    """Template values of a design; ``firmware``: the firmware.json whose Cortex-M4F figures the
+    README and the header state (docs/firmware.json, when ``make firmware`` ran on this spec)."""
     spec, mm, g = d.spec, d.mm, d.observer
     precision = precision or spec.precision
     real = "float" if precision == "float" else "double"
@@ -119,7 +122,25 @@ def context(d: Design, precision: str | None = None) -> dict:
         "u_min_text": f"{ctrl.u_min:g}", "u_max_text": f"{ctrl.u_max:g}",
         "unit": _unit_texts(spec.units),
         "u_safe": ctrl.safe_input, "u_safe_text": f"{ctrl.safe_input:g}", "max_hold": int(ctrl.max_hold), "recover": recovery_samples(d),
+        "sizes": type_sizes(d, real), "sizes_all": {p: type_sizes(d, p) for p in ("double", "float")},
+        "T_seconds": _seconds_text(d), "firmware": _firmware_rows(firmware, d),
     }
+
+
+def _seconds_text(d: Design) -> str:
+    """"T = 120 s", or why the seconds are unknown."""
+    seconds = sampling_seconds(d)
+    if seconds is None:
+        return (f"T = {d.mm.T:g} in the spec's time unit (units.time is not given or not one of s, ms, us, min, h: "
+                "the seconds are not known)")
+    return f"T = {seconds:g} s"
+
+
+def _firmware_rows(path: Path | None, d: Design) -> dict | None:
+    """precision -> the Cortex-M4F row of firmware.json (flash, ram, stack, instructions, state, out), or
+    None when the firmware build has not run on this spec."""
+    entry = firmware_figures(path, d)
+    return None if entry is None else {r["precision"]: r for r in entry["rows"]}
 
 
 def _unit_texts(units: Units) -> dict[str, str]:
@@ -134,10 +155,12 @@ def _unit_texts(units: Units) -> dict[str, str]:
     return texts
 
 
-def render(d: Design, precision: str | None = None) -> dict[str, str]:
-    """File name -> text of the generated library: ``<name>.h``, ``<name>.c`` and ``README.md``."""
+def render(d: Design, precision: str | None = None, firmware: Path | None = None) -> dict[str, str]:
+    """File name -> text of the generated library: ``<name>.h``, ``<name>.c`` and ``README.md``;
+    ``firmware``: docs/firmware.json, whose figures the README and the header quote (the C does not
+    depend on it)."""
     env = environment()
-    ctx = context(d, precision)
+    ctx = context(d, precision, firmware)
     name = d.spec.name
     return {
         f"{name}.h": env.get_template("controller.h.j2").render(ctx),

@@ -34,13 +34,13 @@ def design(spec: Spec) -> Design:
 def generate(spec: Spec, out: Path, verify: bool = True, force: bool = False, firmware: Path | None = None) -> str:
     """Generate ``out`` (``<name>.h``, ``<name>.c``, ``design.json``, ``README.md``, the FMU's
     ``modelDescription.xml`` and ``<name>_fmi2.c`` and, when verified, ``report.html``); return a
-    summary. ``firmware``: the firmware.json whose figures the report shows.
+    summary. ``firmware``: the firmware.json whose figures the report, the README and the header show.
 
     A gated design whose detector misses its own scenarios' faults is refused unless ``force``."""
     d = design(spec)
     if d.detector is not None and not force:
         check_detectable(d, d.detector, calibration_plant(spec))
-    files = render(d)
+    files = render(d, firmware=firmware)
     files["design.json"] = design_json(d)
     library = {k: v for k, v in files.items() if k.endswith((".c", ".h"))}
     files.update(committed_sources(d))  # the FMU's description and FMI wrapper (mmdesign fmu builds the FMU)

@@ -10,7 +10,6 @@ docs/method.md to the C lines that implement it. The same design gives the same 
 from __future__ import annotations
 
 import hashlib
-import json
 import math
 import tempfile
 from dataclasses import asdict, dataclass
@@ -25,6 +24,7 @@ from .build import build_library
 from .codegen import operation_count, render
 from .templating import environment
 from .design import Design
+from .figures import firmware_figures
 from .model import activation_function
 from .reference import Trajectory, simulate
 from .spec import UNIT_FALLBACK, UNIT_KEYS
@@ -145,19 +145,10 @@ def listing(files: dict[str, str]) -> list[dict]:
             for n, t in sorted(files.items())]
 
 
-def firmware_figures(path: Path | None, d: Design) -> dict | None:
-    """This spec's entry of the ``firmware.json`` that ``make firmware`` writes (docs/firmware.json),
-    when it was measured on this very spec (same SHA-256); None otherwise."""
-    if path is None or not path.is_file():
-        return None
-    entry = json.loads(path.read_text()).get(d.spec.name)
-    return entry if entry is not None and entry.get("spec_sha256") == d.spec.sha256 else None
-
-
 def context(d: Design, verified: VerifyReport | None = None, firmware: Path | None = None) -> dict:
     """Every value the template shows."""
     u = units(d)
-    files = {k: v for k, v in render(d).items() if k.endswith((".c", ".h"))}
+    files = {k: v for k, v in render(d, firmware=firmware).items() if k.endswith((".c", ".h"))}
     runs = scenario_runs(d)
     lo, hi = d.spec.controller.u_min, d.spec.controller.u_max
     grid = np.linspace(lo, hi, 401)

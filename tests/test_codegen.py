@@ -13,7 +13,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from mmdesign.build import STRICT_FLAGS
+from mmdesign.build import LIBRARY_FLAGS, STRICT_FLAGS
 from mmdesign.codegen import render
 from mmdesign.codes import COMPENSATION, STATUS
 from mmdesign.templating import align_comments, c_literal
@@ -111,7 +111,7 @@ def test_header_comment_columns_are_aligned_within_each_block(designs, name):
 def test_library_and_header_alone_compile_with_strict_flags(designs, tmp_path, name, precision):
     files = render(designs[name], precision)
     _write(tmp_path, files)
-    extra = ["-Wdouble-promotion"] if precision == "float" else []
+    extra = [*LIBRARY_FLAGS, *(["-Wdouble-promotion"] if precision == "float" else [])]  # -Wpadded: no padding
     res = _gcc([*STRICT_FLAGS, *extra, "-c", f"{name}.c", "-o", f"{name}.o"], tmp_path)
     assert res.returncode == 0 and res.stderr == "", res.stderr
     (tmp_path / "only_header.c").write_text(f'#include "{name}.h"\nint mmd_unused;\n')
@@ -194,10 +194,10 @@ def test_generation_is_deterministic_and_has_no_paths_or_timestamps(designs, spe
     for p in sorted((ROOT / "specs").glob("*.yaml"))])  # the designs beyond the session's shipped two are slow
 def test_committed_generated_sources_are_not_stale(spec_file, design_of):
     """The golden files: generated/<name>/ of every spec in specs/ must equal a fresh render
-    (make generate refreshes them)."""
+    (make generate refreshes them, quoting docs/firmware.json when it exists, as here)."""
     d = design_of(Path(spec_file).stem)
     name = d.spec.name
-    fresh = render(d) | {"design.json": design_json(d)} | committed_sources(d)  # the FMU's text
+    fresh = render(d, firmware=ROOT / "docs" / "firmware.json") | {"design.json": design_json(d)} | committed_sources(d)
     folder = ROOT / "generated" / name
     for fname, text in fresh.items():
         assert (folder / fname).read_text() == text, f"generated/{name}/{fname} is stale: run make generate"
@@ -243,3 +243,18 @@ def test_units_of_the_spec_reach_the_header_and_readme(designs):
     assert "every T = 120 s:" in files["README.md"] and "[0, 250] W" in files["README.md"]
     plain = render(designs["numerical"])["numerical.h"]
     assert "(the unit of the spec)" in plain and "(output units)" in plain
+
+
+def test_wpadded_catches_a_padded_state(designs, tmp_path):
+    """The can-fail twin of -Wpadded in the strict test: the double state with one 32-bit integer
+    moved between its reals (as before issue 21) warns."""
+    files = render(designs["reactor"], "double")
+    lines = files["reactor.h"].splitlines()
+    moved = next(i for i, line in enumerate(lines) if "int32_t active_prev;" in line)
+    z = next(i for i, line in enumerate(lines) if "reactor_real_t z[" in line)
+    line = lines.pop(moved)
+    lines.insert(z + 1, line)
+    files["reactor.h"] = "\n".join(lines) + "\n"
+    _write(tmp_path, files)
+    res = _gcc([*STRICT_FLAGS, *LIBRARY_FLAGS, "-c", "reactor.c", "-o", "reactor.o"], tmp_path)
+    assert res.returncode != 0 and "padding struct" in res.stderr

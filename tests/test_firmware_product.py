@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import ctypes
 import dataclasses
+import json
 import math
 import re
 import subprocess
@@ -14,6 +15,8 @@ import pytest
 
 from mmdesign.build import FLOAT_FLAGS, STRICT_FLAGS, compiled_controller
 from mmdesign.codegen import EXP_BOUND, EXP_RANGE, render
+from mmdesign.codes import STATUS_SENSOR_LOST
+from mmdesign.figures import type_sizes
 from mmdesign.reference import simulate, simulate_with
 
 from .conftest import ROOT, SHIPPED, require_tool, run_cli
@@ -114,6 +117,7 @@ def test_a_dithered_reference_still_arms_the_detector_in_python_and_c(gated_reac
     sc = _dithered(d.spec.scenarios[0], 1e-3)
     start = sc.fault.start
     py = simulate(d, sc, ftc="gated", plant=plant)
+    print(f"dithered reference: +3 K step detected {_delay(py, start)} samples after its start")
     assert _delay(py, start) is not None and _delay(py, start) <= 10
     assert not py.detected[:start].any()
     c = simulate_with(compiled_controller(d), d, sc, ftc="gated", plant=plant)
@@ -157,3 +161,136 @@ def test_a_bad_prefix_is_one_line_and_exit_2(tmp_path):
     res = run_cli("generate", ROOT / "specs" / "numerical.yaml", "--prefix", "int", "--out", tmp_path / "x", cwd=ROOT)
     assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1, res.stderr
     assert "--prefix" in res.stderr and "keyword" in res.stderr and not (tmp_path / "x").exists()
+
+
+# ------------------------------------------------------------------ the facts in the README and the header
+
+
+@pytest.mark.parametrize("precision", ["double", "float"])
+@pytest.mark.parametrize("name", SHIPPED)
+def test_stated_sizes_are_the_compilers_sizeof(designs, name, precision):
+    """type_sizes (what the README and the header state) against sizeof of the host build (the ABI
+    probe); there is no padding, so the Cortex-M4F has the same sizes (firmware.json records them)."""
+    d = designs[name]
+    lib = compiled_controller(d, precision).lib
+    abi = lib.dll.mmd_abi
+    sizes = type_sizes(d, precision)
+    assert (abi(0), abi(1)) == (sizes["state"], sizes["out"])
+    files = render(d, precision)
+    assert f"sizeof({name}_state_t) = {sizes['state']} B" in files[f"{name}.h"]
+    assert f"sizeof({name}_out_t) = {sizes['out']} B" in files[f"{name}.h"]
+
+
+def test_readme_and_header_state_units_seconds_timing_and_the_sensor_loss_procedure(designs):
+    files = render(designs["reactor"])
+    readme, header = files["README.md"], files["reactor.h"]
+    assert "y, y_ref and f-hat in K; u in W; time in s. T = 120 s." in readme
+    assert "every T = 120 s." in header and "Units: y, y_ref and f-hat in K, u in W." in header
+    for text in (readme, header):
+        assert "latency" in text and "reactor_reset(" in text and "reactor_track(" in text
+        assert "SENSOR_LOST" in text
+    numerical = render(designs["numerical"])["README.md"]
+    assert "the seconds are not known" in numerical  # numerical.yaml gives no time unit
+
+
+def test_firmware_figures_are_quoted_when_measured_on_this_spec_and_said_absent_otherwise(designs, tmp_path):
+    d = designs["reactor"]
+    rows = [{"precision": "double", "flash": 4100, "ram": 0, "stack": 330, "stack_static": 240, "stack_measured": 330,
+             "state": 272, "out": 128, "instructions": 600},
+            {"precision": "float", "flash": 2300, "ram": 0, "stack": 130, "stack_static": 110, "stack_measured": 130,
+             "state": 156, "out": 68, "instructions": 520}]
+    fw = tmp_path / "firmware.json"
+    fw.write_text(json.dumps({"reactor": {"spec_sha256": d.spec.sha256, "rows": rows}}))
+    files = render(d, firmware=fw)
+    assert "| double | 4100 | 330 | 400 | 600 |" in files["README.md"]
+    assert "| float | 2300 | 130 | 224 | 520 |" in files["README.md"]
+    assert "flash 4100 B, stack of reactor_step()\n * 330 B, 600 instructions" in files["reactor.h"]
+    assert render(d, "float", firmware=fw)["reactor.h"].count("stack of reactor_step()\n * 130 B") == 1
+    fw.write_text(json.dumps({"reactor": {"spec_sha256": "0" * 64, "rows": rows}}))  # another spec's figures
+    for text in render(d, firmware=fw).values():
+        assert "4100" not in text
+    assert "not measured for this spec" in render(d, firmware=fw)["README.md"]
+    assert "not measured for this spec" in render(d)["reactor.h"]
+
+
+# ------------------------------------------------------------------ the integration example of docs/firmware.md
+
+HARNESS = r"""
+#include <math.h>
+#include <stdio.h>
+#include "reactor.h"
+
+void control_start(reactor_real_t y_now, reactor_real_t u_now);
+void control_sample(void);
+void control_restart(reactor_real_t u_applied);
+reactor_real_t read_sensor(void);
+reactor_real_t reference(void);
+int32_t manual_selected(void);
+reactor_real_t operator_u(void);
+void write_actuator(reactor_real_t u);
+void raise_alarm(uint32_t status);
+
+/* A first-order stand-in for the reactor: 0.5 K/W, pole 0.98 per sample (not the design's model). */
+static double y_plant = 20.0;
+static double u_applied = 40.0;
+static long k;
+static int alarms;
+static uint32_t last_status;
+
+reactor_real_t read_sensor(void) { return (k >= 400 && k < 470) ? (reactor_real_t)NAN : (reactor_real_t)y_plant; }
+reactor_real_t reference(void) { return 30.0; }
+int32_t manual_selected(void) { return (k >= 200 && k < 300) ? 1 : 0; }
+reactor_real_t operator_u(void) { return 90.0; }
+void write_actuator(reactor_real_t u) { u_applied = (double)u; }
+void raise_alarm(uint32_t status) { alarms = alarms + 1; last_status = status; }
+
+int main(void)
+{
+    int alarms_before_restart;
+    control_start((reactor_real_t)y_plant, (reactor_real_t)u_applied);
+    for (k = 0; k < 600; ++k) {
+        if (k == 500) {
+            alarms_before_restart = alarms;
+            control_restart((reactor_real_t)u_applied);
+        }
+        control_sample();
+        if (k == 299 || k == 300 || k == 469 || k == 599) {
+            printf("%ld %.17g %d %u\n", k, u_applied, alarms, (unsigned)last_status);
+        }
+        y_plant = 0.98 * y_plant + 0.01 * u_applied;
+    }
+    printf("restart %d %d\n", alarms_before_restart, alarms);
+    return 0;
+}
+"""
+
+
+def _example() -> str:
+    text = (ROOT / "docs" / "firmware.md").read_text()
+    block = text.split("<!-- integration-example:begin -->", 1)[1].split("<!-- integration-example:end -->", 1)[0]
+    return block.split("```c\n", 1)[1].split("```", 1)[0]
+
+
+def test_the_integration_example_of_the_firmware_doc_compiles_and_switches_bumplessly(designs, tmp_path):
+    d = designs["reactor"]
+    for fname, text in render(d).items():
+        (tmp_path / fname).write_text(text)
+    (tmp_path / "example.c").write_text(_example())
+    (tmp_path / "harness.c").write_text(HARNESS)
+    res = _gcc([*STRICT_FLAGS, "-c", "example.c", "-o", "example.o"], tmp_path)
+    assert res.returncode == 0 and res.stderr == "", res.stderr  # the example itself: strict-flag clean
+    res = _gcc(["-std=c99", "-O2", "harness.c", "example.o", "reactor.c", "-o", "app", "-lm"], tmp_path)
+    assert res.returncode == 0, res.stderr
+    out = subprocess.run([str(tmp_path / "app")], capture_output=True, text=True, check=True).stdout.splitlines()
+    rows = {int(r.split()[0]): r.split()[1:] for r in out[:-1]}
+    span = d.spec.controller.u_max - d.spec.controller.u_min
+    u_manual, u_auto = float(rows[299][0]), float(rows[300][0])
+    print(f"integration example: last manual u {u_manual:.6g} W, first automatic {u_auto:.6g} W "
+          f"({100 * abs(u_auto - u_manual) / span:.3f} % of the range)")
+    assert u_manual == 90.0 and abs(u_auto - u_manual) <= 0.01 * span
+    assert int(rows[300][1]) == 0  # no alarm before the outage
+    u_out, alarms, status = float(rows[469][0]), int(rows[469][1]), int(rows[469][2])
+    assert alarms > 0 and status & STATUS_SENSOR_LOST and u_out == d.spec.controller.safe_input
+    before, after = (int(v) for v in out[-1].split()[1:])
+    assert after == before  # control_restart() cleared the latch: no alarm after it
+    assert 0.0 < float(rows[599][0]) < d.spec.controller.u_max

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from mmdesign.build import compiled_controller
-from mmdesign.codes import STATUS_ESTIMATE_INVALID, STATUS_INPUT_INVALID, STATUS_SENSOR_LOST, STATUS_STATE_INVALID
+from mmdesign.codes import (STATUS_ESTIMATE_INVALID, STATUS_INPUT_INVALID, STATUS_SATURATED, STATUS_SENSOR_LOST,
+                            STATUS_STATE_INVALID)
 from mmdesign.reference import (MultimodelPlant, controller_step, initial_state, mode_code, reset_state, simulate,
                                 simulate_with)
 
@@ -167,3 +168,21 @@ def test_reset_mid_run_is_bumpless_and_the_c_matches_python(designs, libs, name)
     assert int(lost[4]) & STATUS_SENSOR_LOST
     _, back = _py_steps(d, reset_state(d, y, u), [(y, y_ref[k_reset])])
     assert not int(back[4]) & STATUS_SENSOR_LOST
+
+
+def test_an_invalid_sample_keeps_the_laws_and_the_saturated_bit_in_c_and_python(designs, libs):
+    """Issue 21, API details: the invalid-input path runs the whole step on the prediction, so u_i are
+    the laws (not zeroed) and a clipped u keeps STATUS_SATURATED."""
+    d, lib = designs["reactor"], libs["reactor"].lib
+    step = controller_step(d)
+    s = initial_state(d)
+    lib.init(lib.state)
+    lib.set_comp(lib.state, 1)
+    for y in (0.0, 0.0, float("nan")):
+        out = step(s, y, 999.0, 1)  # a far reference: the law is beyond u_max
+        s = np.array(out[0]).ravel()
+        lib.step_fn(lib.state, y, 999.0, ctypes.byref(lib.out))
+    assert int(out[4]) & STATUS_INPUT_INVALID and int(out[4]) & STATUS_SATURATED
+    assert lib.out.status == int(out[4]) and float(out[1]) == lib.out.u == d.spec.controller.u_max
+    u_i = np.array(out[6]).ravel()
+    assert np.all(u_i > d.spec.controller.u_max) and np.allclose(list(lib.out.u_i), u_i, rtol=1e-12)
