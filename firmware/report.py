@@ -37,6 +37,7 @@ sys.path[:0] = [str(ROOT), str(ROOT / "firmware")]  # this checkout's mmdesign, 
 import target  # noqa: E402  (firmware/target.py)
 
 from mmdesign.codegen import render  # noqa: E402
+from mmdesign.figures import type_sizes  # noqa: E402
 from mmdesign.pipeline import design  # noqa: E402
 from mmdesign.reference import simulate  # noqa: E402
 from mmdesign.spec import load_spec  # noqa: E402
@@ -95,6 +96,10 @@ def measure(d, precision: str, build: Path, refs: dict) -> Row:
     probe = target.stack_probe(d, co)
     row.stack_measured, row.state_out = probe.stack, probe.state + probe.out
     row.state, row.out = probe.state, probe.out
+    stated = type_sizes(d, precision)  # what the generated README and header state
+    if (row.state, row.out) != (stated["state"], stated["out"]):
+        row.problems.append(f"sizeof state/out on the target {row.state}/{row.out} B, stated "
+                            f"{stated['state']}/{stated['out']} B")
     alone = target.elf_symbols(target.link_alone(co))
     row.heap = target.heap_symbols(alone)
     if row.heap:

@@ -166,6 +166,7 @@ def test_a_bad_prefix_is_one_line_and_exit_2(tmp_path):
 # ------------------------------------------------------------------ the facts in the README and the header
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("precision", ["double", "float"])
 @pytest.mark.parametrize("name", SHIPPED)
 def test_stated_sizes_are_the_compilers_sizeof(designs, name, precision):

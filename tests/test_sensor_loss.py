@@ -73,6 +73,7 @@ def test_holding_u_through_the_gap_would_overshoot(gated_reactor):
         peak = max(peak, y)
         u = ref.u[k] if not 50 <= k < 90 else ref.u[49]
         x = np.array(upd_f(x, u)).ravel()
+    print(f"u(k-1) held through the gap: peak {peak:.2f} K against {np.max(ref.y_true[:sc.fault.start]):.2f} K")
     assert peak - np.max(ref.y_true[:sc.fault.start]) > 1.0
 
 
