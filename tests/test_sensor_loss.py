@@ -135,11 +135,13 @@ def test_the_state_check_can_fail(designs):
     assert not int(out[4]) & STATUS_STATE_INVALID
 
 
-@pytest.mark.parametrize("name", ["reactor", "numerical"])
-def test_reset_mid_run_is_bumpless_and_the_c_matches_python(designs, libs, name):
+@pytest.mark.parametrize("name", ["reactor", "numerical", pytest.param("reactor_linearized", marks=pytest.mark.slow)])
+def test_reset_mid_run_is_bumpless_and_the_c_matches_python(design_of, name):
     """After 400 samples of the first scenario, _reset(y, u) at the applied u: the first step after
-    it gives a u within 1% of the input range of u, in C and Python alike (1e-9)."""
-    d, lib = designs[name], libs[name].lib
+    it gives a u within 1% of the input range of u, in C and Python alike (1e-9); reactor_linearized
+    has its partial models at operating points (affine terms in the equilibria and the laws)."""
+    d = design_of(name)
+    lib = compiled_controller(d).lib
     ctrl = d.spec.controller
     span = ctrl.u_max - ctrl.u_min
     sc = d.spec.scenarios[0]
