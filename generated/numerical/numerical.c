@@ -11,6 +11,7 @@
  */
 #include "numerical.h"
 
+#include <float.h>
 #include <math.h>
 #include <stdint.h>
 
@@ -35,6 +36,9 @@ static const numerical_real_t NUMERICAL_C1[3] = { 0.3, 0.0, 0.5 };
 /* LQ state gain k_x1 of K_1 = [k_x1, k_e1], eq. (6) */
 static const numerical_real_t NUMERICAL_KX1[3] = { 0.007815136528854728, -0.30940583429814195, 0.3069736883050844 };
 
+/* Equilibria per unit input (I - A_i)^-1 B_i of the partial models, for _reset() (0: no equilibrium) */
+static const numerical_real_t NUMERICAL_XEQ0[2] = { 0.8957055214723927, -0.49079754601227005 };
+static const numerical_real_t NUMERICAL_XEQ1[3] = { 0.337429111531191, 0.2400756143667297, 0.6512287334593572 };
 /* Integral gains k_ei, eq. (6) */
 static const numerical_real_t NUMERICAL_KE[2] = { -0.1300034052092951, -0.18490958932510027 };
 /* Activation centers c_i, eq. (3) */
@@ -54,6 +58,10 @@ static const numerical_real_t NUMERICAL_KEEP = 0.95;                   /* 1 - hy
 static const uint32_t NUMERICAL_DWELL = 3u;                            /* minimum dwell time, samples */
 static const numerical_real_t NUMERICAL_ZERO = 0.0;
 static const numerical_real_t NUMERICAL_ONE = 1.0;
+static const numerical_real_t NUMERICAL_U_SAFE = 0.0;                  /* u of a lost sensor or an invalid state */
+static const uint32_t NUMERICAL_MAX_HOLD = 50u;                        /* invalid samples in a row before u_safe */
+static const uint32_t NUMERICAL_RECOVER = 27u;                         /* samples of ESTIMATE_INVALID after the sensor is back */
+static const numerical_real_t NUMERICAL_REAL_MAX = DBL_MAX;            /* the largest finite value */
 
 /* ---------------------------------------------------------------- helpers */
 
@@ -157,10 +165,38 @@ static void numerical_laws(const numerical_real_t xhat[6], const numerical_real_
     u_i[1] = -((NUMERICAL_KX1[0] * xhat[2]) + (NUMERICAL_KX1[1] * xhat[3]) + (NUMERICAL_KX1[2] * xhat[4])) - (NUMERICAL_KE[1] * e[1]);
 }
 
+/* 1 if every real of the state is finite (|v| <= the largest finite double; false for NaN). */
+static int32_t numerical_state_finite(const numerical_state_t *s)
+{
+    const numerical_real_t scalars[11] = { s->e, s->u_prev, s->f_hat_prev, s->det_b, s->det_bs, s->det_bf,
+                                            s->det_gp, s->det_gm, s->det_y_ref, s->det_held, s->ref_prev };
+    int32_t ok = 1;
+    uint32_t i;
+
+    for (i = 0u; i < NUMERICAL_NX; ++i) {
+        if (!(fabs(s->z[i]) <= NUMERICAL_REAL_MAX)) {
+            ok = 0;
+        }
+    }
+    for (i = 0u; i < NUMERICAL_NM; ++i) {
+        if (!(fabs(s->S[i]) <= NUMERICAL_REAL_MAX) || !(fabs(s->J[i]) <= NUMERICAL_REAL_MAX)
+            || !(fabs(s->mu_prev[i]) <= NUMERICAL_REAL_MAX) || !(fabs(s->e_i[i]) <= NUMERICAL_REAL_MAX)) {
+            ok = 0;
+        }
+    }
+    for (i = 0u; i < 11u; ++i) {
+        if (!(fabs(scalars[i]) <= NUMERICAL_REAL_MAX)) {
+            ok = 0;
+        }
+    }
+    return ok;
+}
+
 /* ---------------------------------------------------------------- API */
 
-/* State for k = 0 (see numerical.h): z(0) = 0, e_i(-1) = 0, u(-1) = u_initial, J(-1) = 1 - mu(u_initial). */
-void numerical_init(numerical_state_t *s)
+/* State for k = 0 (see numerical.h): z(0) = 0, e_i(-1) = 0, u(-1) = u_initial, J(-1) = 1 - mu(u_initial);
+ * shared by _init() and _reset(). */
+static void numerical_start(numerical_state_t *s)
 {
     uint32_t i;
 
@@ -189,6 +225,73 @@ void numerical_init(numerical_state_t *s)
     s->det_since = 0u;
     s->det_count = 0u;
     s->detected = 0;
+    s->hold_count = 0u;
+    s->sensor_lost = 0;
+    s->state_invalid = 0;
+    s->recover = 0u;
+    s->ref_prev = NUMERICAL_ZERO;
+}
+
+/* State for k = 0 (see numerical.h). */
+void numerical_init(numerical_state_t *s)
+{
+    numerical_start(s);
+}
+
+/* Bumpless re-initialisation at the measured y and the applied u (see numerical.h): the partial
+ * models at their equilibria under u, f-hat the rest of y, the controller of the largest
+ * activation applied, the integrators set so that the laws give u (every law). Clears
+ * SENSOR_LOST and STATE_INVALID; keeps the compensation mode. mmdesign.reference.reset_state is
+ * its twin. */
+void numerical_reset(numerical_state_t *s, numerical_real_t y_meas, numerical_real_t u_applied)
+{
+    numerical_real_t w[6];
+    numerical_real_t c[2];
+    numerical_real_t cw[2];
+    numerical_real_t u_i[2];
+    numerical_real_t y_model = NUMERICAL_ZERO;
+    numerical_real_t f0;
+    numerical_real_t best;
+    int32_t compensation = s->compensation;
+    int32_t a = 0;
+    uint32_t i;
+
+    numerical_start(s);
+    s->compensation = compensation;
+    s->z[0] = NUMERICAL_XEQ0[0] * u_applied;
+    s->z[1] = NUMERICAL_XEQ0[1] * u_applied;
+    s->z[2] = NUMERICAL_XEQ1[0] * u_applied;
+    s->z[3] = NUMERICAL_XEQ1[1] * u_applied;
+    s->z[4] = NUMERICAL_XEQ1[2] * u_applied;
+    s->z[5] = NUMERICAL_ZERO;
+    numerical_activations(u_applied, s->mu_prev);
+    numerical_blocks(s->z, u_applied, w, c, cw);
+    for (i = 0u; i < NUMERICAL_NM; ++i) {
+        y_model = y_model + (s->mu_prev[i] * c[i]);
+        s->J[i] = NUMERICAL_ONE - s->mu_prev[i];
+    }
+    f0 = (y_meas - y_model) / NUMERICAL_F;
+    s->z[5] = f0 + (NUMERICAL_E_F * y_meas);
+    best = s->mu_prev[0];
+    for (i = 1u; i < NUMERICAL_NM; ++i) {
+        if (s->mu_prev[i] > best) {
+            best = s->mu_prev[i];
+            a = (int32_t)i;
+        }
+    }
+    numerical_laws(s->z, s->e_i, u_i);  /* e_i = 0 after _start(): u_i = -k_xi x_i */
+    for (i = 0u; i < NUMERICAL_NM; ++i) {
+        s->e_i[i] = -(u_applied - u_i[i]) / NUMERICAL_KE[i];
+    }
+    s->e = s->e_i[a];
+    s->u_prev = u_applied;
+    s->f_hat_prev = f0;
+    s->active_prev = a;
+    s->det_b = f0;
+    s->det_bs = f0;
+    s->det_bf = f0;
+    s->det_y_ref = y_meas;
+    s->ref_prev = y_meas;
 }
 
 /* Compensation mode from the next sample on (see numerical.h): 0, or -1 and the mode unchanged for
@@ -206,10 +309,12 @@ int32_t numerical_set_compensation(numerical_state_t *s, int32_t mode)
     return result;
 }
 
-/* One sample k: y_meas = y(k), y_ref = y_c(k) in output units; writes u(k) and the estimates of
- * sample k to *out and advances *s to sample k+1. Steps 1-8 below are those of docs/method.md,
- * "Timing of one sample k", block for block as in mmdesign/reference.py. */
-void numerical_step(numerical_state_t *s, numerical_real_t y_meas, numerical_real_t y_ref, numerical_out_t *out)
+/* One sample k, automatic (manual = 0: u(k) from the supervisor, second = y_c(k)) or manual
+ * (manual = 1: u(k) = second, the applied u; the integrators back-calculated so that every law
+ * gives it). Steps 0-8 are those of docs/method.md, "Timing of one sample k", block for block as
+ * in mmdesign.reference._controller. */
+static void numerical_sample(numerical_state_t *s, numerical_real_t y_meas, numerical_real_t second, int32_t manual,
+                              numerical_out_t *out)
 {
     numerical_real_t *const xhat = out->xhat;  /* x-hat(k) is computed in place in the output */
     numerical_real_t w[6];
@@ -222,37 +327,63 @@ void numerical_step(numerical_state_t *s, numerical_real_t y_meas, numerical_rea
     numerical_real_t e_new[2];
     numerical_real_t u_sel;
     numerical_real_t ke_sel;
-    numerical_real_t u_held;
     numerical_real_t u_unsat;
     numerical_real_t u;
     numerical_real_t best;
     numerical_real_t y_now;
     numerical_real_t y_next;
     numerical_real_t innovation;
+    numerical_real_t y;
+    numerical_real_t yc;
+    numerical_real_t u_man = s->u_prev;
+    int32_t y_ok;
+    int32_t second_ok;
     int32_t windup;
     int32_t candidate;
     int32_t active;
     uint32_t i;
 
-    if (!(fabs(y_meas) <= NUMERICAL_INPUT_LIMIT) || !(fabs(y_ref) <= NUMERICAL_INPUT_LIMIT)) {
-        /* Invalid measurement or reference (NaN, infinite, or beyond the input limit, where the
-         * observer could overflow): hold u(k) = u(k-1), do not update the observer. */
-        out->u = s->u_prev;
+    /* 0. Guard (docs/firmware.md, "Sensor loss and state integrity"). A state that is not finite
+     * (corrupted memory), now or since the last _reset(): u_safe and STATE_INVALID, latched. */
+    if ((s->state_invalid != 0) || (numerical_state_finite(s) == 0)) {
+        s->state_invalid = 1;
+        out->u = NUMERICAL_U_SAFE;
         out->f_hat = s->f_hat_prev;
         out->active = s->active_prev;
-        out->status = NUMERICAL_STATUS_INPUT_INVALID;
+        out->status = NUMERICAL_STATUS_STATE_INVALID;
         out->detected = s->detected;
-        out->xhat[0] = s->z[0];
-        out->xhat[1] = s->z[1];
-        out->xhat[2] = s->z[2];
-        out->xhat[3] = s->z[3];
-        out->xhat[4] = s->z[4];
-        out->xhat[5] = s->z[5];
+        for (i = 0u; i < NUMERICAL_NX; ++i) {
+            xhat[i] = s->z[i];
+        }
         for (i = 0u; i < NUMERICAL_NM; ++i) {
             out->u_i[i] = NUMERICAL_ZERO;
             out->J[i] = s->J[i];
         }
         return;
+    }
+    /* An invalid reading (NaN, infinite, or beyond the input limit, where the observer could
+     * overflow) is a lost sample: the observer's prediction C-bar(k) x-hat(k) stands in for y(k),
+     * x-hat(k) = [z(k); f-hat of the last valid sample], there is no innovation, the detector
+     * waits. After MAX_HOLD lost samples in a row, u = u_safe and SENSOR_LOST latch until
+     * _reset(). An invalid reference is replaced by the last valid one; in manual mode the
+     * detector sees the last valid reference, and a u_applied that is not finite is taken as u(k-1). */
+    y_ok = 0;
+    if (fabs(y_meas) <= NUMERICAL_INPUT_LIMIT) {
+        y_ok = 1;
+    }
+    second_ok = 0;
+    yc = s->ref_prev;
+    if (manual != 0) {
+        if (fabs(second) <= NUMERICAL_REAL_MAX) {
+            u_man = second;
+            second_ok = 1;
+        }
+    } else if (fabs(second) <= NUMERICAL_INPUT_LIMIT) {
+        yc = second;
+        s->ref_prev = second;
+        second_ok = 1;
+    } else {
+        /* an invalid reference: the last valid one */
     }
 
     /* 1. x-hat(k) = z(k) - E-bar y(k), eq. (14): only the fault entry of E-bar is nonzero. */
@@ -261,21 +392,37 @@ void numerical_step(numerical_state_t *s, numerical_real_t y_meas, numerical_rea
     xhat[2] = s->z[2];
     xhat[3] = s->z[3];
     xhat[4] = s->z[4];
-    xhat[5] = s->z[5] - (NUMERICAL_E_F * y_meas);
+    if (y_ok != 0) {
+        s->hold_count = 0u;
+        y = y_meas;
+        xhat[5] = s->z[5] - (NUMERICAL_E_F * y);
+    } else {
+        if (s->hold_count < NUMERICAL_MAX_HOLD) {
+            s->hold_count = s->hold_count + 1u;
+        }
+        if (s->hold_count >= NUMERICAL_MAX_HOLD) {
+            s->sensor_lost = 1;
+        }
+        xhat[5] = s->f_hat_prev;
+        numerical_blocks(xhat, s->u_prev, w, c, cw);  /* c[i] = C_i x-hat_i(k) (+ c0_i) */
+        y = NUMERICAL_F * xhat[5];
+        y = y + (s->mu_prev[0] * c[0]);
+        y = y + (s->mu_prev[1] * c[1]);
+    }
 
     /* 2. The regulated output, eqs. (47)-(49): y(k) - F f-hat(k) with compensation, y(k) without,
      * y(k) - F (f-hat(k) - b_s) while the detector reports a fault in gated mode. */
     correction = NUMERICAL_ZERO;
     if (s->compensation == NUMERICAL_COMPENSATION_GATED) {
-        y_tilde = y_meas - (NUMERICAL_F * correction);
+        y_tilde = y - (NUMERICAL_F * correction);
     } else if (s->compensation != NUMERICAL_COMPENSATION_OFF) {
-        y_tilde = y_meas - (NUMERICAL_F * xhat[5]);
+        y_tilde = y - (NUMERICAL_F * xhat[5]);
     } else {
-        y_tilde = y_meas;
+        y_tilde = y;
     }
 
     /* 3. Integral errors e_i(k) = e_i(k-1) + T (y_c(k) - y~(k)), one per controller, eqs. (4), (48). */
-    delta_e = NUMERICAL_T * (y_ref - y_tilde);
+    delta_e = NUMERICAL_T * (yc - y_tilde);
     for (i = 0u; i < NUMERICAL_NM; ++i) {
         e_new[i] = s->e_i[i] + delta_e;
     }
@@ -307,29 +454,47 @@ void numerical_step(numerical_state_t *s, numerical_real_t y_meas, numerical_rea
     }
     u_sel = out->u_i[active];  /* the applied law u(k) = u_active(k), eq. (52), before the limits */
     ke_sel = NUMERICAL_KE[active];
-    /* Anti-windup by conditional integration: skip the increment when the applied law without it is
-     * already beyond a limit and the increment pushes it further. */
-    u_held = u_sel + (ke_sel * delta_e);
     windup = 0;
-    if (((u_held > NUMERICAL_U_MAX) && (u_sel > u_held)) || ((u_held < NUMERICAL_U_MIN) && (u_sel < u_held))) {
-        windup = 1;
-    }
-    if (windup != 0) {
+    if (manual != 0) {
+        /* Manual mode: u(k) is the applied u; every integrator is back-calculated so that its law
+         * gives it one sample ahead, with e_i(k) + T (y_c - y~(k)) at the last valid reference: the
+         * first automatic sample gives u_applied (bumpless return to automatic). */
+        u_unsat = u_man;
+        u = u_man;
         for (i = 0u; i < NUMERICAL_NM; ++i) {
-            out->u_i[i] = out->u_i[i] + (NUMERICAL_KE[i] * delta_e);
+            s->e_i[i] = (e_new[i] + ((out->u_i[i] - u) / NUMERICAL_KE[i])) - delta_e;
         }
-        u_unsat = u_held;
     } else {
-        for (i = 0u; i < NUMERICAL_NM; ++i) {
-            s->e_i[i] = e_new[i];
+        /* Anti-windup by conditional integration: skip the increment when the applied law without
+         * it is already beyond a limit and the increment pushes it further. A lost sensor holds the
+         * integrators until _reset(). */
+        const numerical_real_t u_held = u_sel + (ke_sel * delta_e);
+
+        if (((u_held > NUMERICAL_U_MAX) && (u_sel > u_held)) || ((u_held < NUMERICAL_U_MIN) && (u_sel < u_held))) {
+            windup = 1;
         }
-        u_unsat = u_sel;
-    }
-    u = fmin(fmax(u_unsat, NUMERICAL_U_MIN), NUMERICAL_U_MAX);
-    /* Bumpless transfer (Hanus conditioning): every integrator is back-calculated so that its law
-     * gives the applied u(k); for the applied law, unsaturated, this leaves its integration as is. */
-    for (i = 0u; i < NUMERICAL_NM; ++i) {
-        s->e_i[i] = s->e_i[i] + ((out->u_i[i] - u) / NUMERICAL_KE[i]);
+        if (windup != 0) {
+            for (i = 0u; i < NUMERICAL_NM; ++i) {
+                out->u_i[i] = out->u_i[i] + (NUMERICAL_KE[i] * delta_e);
+            }
+            u_unsat = u_held;
+        } else {
+            if (s->sensor_lost == 0) {
+                for (i = 0u; i < NUMERICAL_NM; ++i) {
+                    s->e_i[i] = e_new[i];
+                }
+            }
+            u_unsat = u_sel;
+        }
+        u = (s->sensor_lost != 0) ? NUMERICAL_U_SAFE : fmin(fmax(u_unsat, NUMERICAL_U_MIN), NUMERICAL_U_MAX);
+        /* Bumpless transfer (Hanus conditioning): every integrator is back-calculated so that its
+         * law gives the applied u(k); for the applied law, unsaturated, this leaves its integration
+         * as is. */
+        if (s->sensor_lost == 0) {
+            for (i = 0u; i < NUMERICAL_NM; ++i) {
+                s->e_i[i] = s->e_i[i] + ((out->u_i[i] - u) / NUMERICAL_KE[i]);
+            }
+        }
     }
     s->e = s->e_i[active];
 
@@ -357,7 +522,7 @@ void numerical_step(numerical_state_t *s, numerical_real_t y_meas, numerical_rea
     y_now = y_now + (s->mu_prev[1] * c[1]);
     y_next = y_next + (mu_now[1] * cw[1]);
     w[5] = w[5] + (NUMERICAL_E_F * y_next);
-    innovation = y_meas - y_now;
+    innovation = y - y_now;  /* 0 for a lost sample: y is then the same prediction */
     s->z[0] = w[0] + (NUMERICAL_KBAR[0] * innovation);
     s->z[1] = w[1] + (NUMERICAL_KBAR[1] * innovation);
     s->z[2] = w[2] + (NUMERICAL_KBAR[2] * innovation);
@@ -375,12 +540,46 @@ void numerical_step(numerical_state_t *s, numerical_real_t y_meas, numerical_rea
     out->f_hat = xhat[5];
     out->active = active;
     out->status = 0u;
-    if ((u_unsat > NUMERICAL_U_MAX) || (u_unsat < NUMERICAL_U_MIN)) {
+    if ((manual == 0) && ((u_unsat > NUMERICAL_U_MAX) || (u_unsat < NUMERICAL_U_MIN))) {
         out->status = NUMERICAL_STATUS_SATURATED;
     }
     /* the integrator is held by conditional integration, or back-calculated to the limit */
     if ((windup != 0) || (out->status != 0u)) {
         out->status = out->status | NUMERICAL_STATUS_INTEGRATOR_HELD;
     }
+    if (s->sensor_lost != 0) {
+        out->status = out->status | NUMERICAL_STATUS_SENSOR_LOST;
+    }
+    if (y_ok == 0) {
+        s->recover = NUMERICAL_RECOVER;
+    } else if (s->recover > 0u) {
+        s->recover = s->recover - 1u;
+    } else {
+        /* re-converged: the counter stays at 0 */
+    }
+    if ((y_ok == 0) || (s->recover > 0u)) {
+        out->status = out->status | NUMERICAL_STATUS_ESTIMATE_INVALID;
+    }
+    if ((y_ok == 0) || (second_ok == 0)) {
+        out->status = out->status | NUMERICAL_STATUS_INPUT_INVALID;
+    }
     out->detected = s->detected;
+    out->reserved = 0;
+}
+
+/* One sample k of automatic operation (see numerical.h): y_meas = y(k), y_ref = y_c(k) in output units;
+ * writes u(k) and the estimates of sample k to *out and advances *s to sample k+1. */
+void numerical_step(numerical_state_t *s, numerical_real_t y_meas, numerical_real_t y_ref, numerical_out_t *out)
+{
+    numerical_sample(s, y_meas, y_ref, 0, out);
+}
+
+/* One sample k of manual mode (see numerical.h): u_applied = the u applied at sample k (input units).
+ * The outputs of the sample are not returned (the application knows its u); a latched
+ * SENSOR_LOST or STATE_INVALID shows in the status of the next numerical_step(). */
+void numerical_track(numerical_state_t *s, numerical_real_t y_meas, numerical_real_t u_applied)
+{
+    numerical_out_t out = { 0 };  /* the universal zero initializer */
+
+    numerical_sample(s, y_meas, u_applied, 1, &out);
 }

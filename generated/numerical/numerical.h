@@ -11,6 +11,20 @@
  * measured output y(k) and the reference y_c(k); apply out.u as u(k).
  * All run-time state lives in the caller's numerical_state_t; there is no global
  * mutable state, no dynamic memory and no recursion.
+ *
+ * Timing: one numerical_step() per sample, every T = 1 (the unit of the spec) (T = 1 in the spec's time unit (units.time is not given or not one of s, ms, us, min, h: the seconds are not known)). u(k) is computed
+ * from y(k) of the same sample and applied at once (zero-order hold); the design assumes the latency
+ * from sampling y(k) to applying u(k) is small next to T (a step is 73 arithmetic operations
+ * and 2 exponentials). Manual mode: numerical_track() instead of _step().
+ * Memory: sizeof(numerical_state_t) = 240 B, sizeof(numerical_out_t) = 112 B (double, no padding:
+ * the same on the host and on the Cortex-M4F); no .data, no .bss.
+ * Cortex-M4F (make firmware, -O2, hard float, this spec): flash 5124 B, stack of numerical_step()
+ * 376 B, 798 instructions per step on the host (x86-64; the M4 count is not measured).
+ * Sensor loss: a NaN, infinite or out-of-range y_meas sets NUMERICAL_STATUS_INPUT_INVALID and
+ * _ESTIMATE_INVALID; the control runs on the observer's prediction of y. After 50 invalid
+ * samples in a row u = u_safe = 0 and _SENSOR_LOST latches: once the sensor reads
+ * again, call numerical_reset(s, y, u applied) to resume. A non-finite state gives u_safe and
+ * _STATE_INVALID until numerical_reset(). Units: y, y_ref and f-hat in output units, u in input units.
  */
 #ifndef NUMERICAL_H
 #define NUMERICAL_H
@@ -31,9 +45,12 @@ extern "C" {
 #define NUMERICAL_COMPENSATION_GATED 2   /* compensate only while the fault detector reports a fault (unavailable: this design has no calibrated detector) */
 
 /* Bits of numerical_out_t.status */
-#define NUMERICAL_STATUS_INPUT_INVALID 1u    /* y_meas or y_ref NaN or beyond +-1e+09: u(k) = u(k-1), state held */
-#define NUMERICAL_STATUS_SATURATED 2u        /* the active law was clipped to [u_min, u_max] */
-#define NUMERICAL_STATUS_INTEGRATOR_HELD 4u  /* anti-windup held the integrator (bumpless: or back-calculated it to the limit) */
+#define NUMERICAL_STATUS_INPUT_INVALID 1u      /* y_meas or y_ref NaN or beyond +-1e+09: y(k) is the observer's prediction, y_c(k) the last valid one */
+#define NUMERICAL_STATUS_SATURATED 2u          /* the active law was clipped to [u_min, u_max] */
+#define NUMERICAL_STATUS_INTEGRATOR_HELD 4u    /* anti-windup held the integrator (bumpless: or back-calculated it to the limit) */
+#define NUMERICAL_STATUS_SENSOR_LOST 8u        /* max_hold invalid samples in a row: u = u_safe until a valid sample and _reset() */
+#define NUMERICAL_STATUS_ESTIMATE_INVALID 16u  /* the observer predicts without y, or has not re-converged since the sensor came back */
+#define NUMERICAL_STATUS_STATE_INVALID 32u     /* the state is not finite (corrupted): u = u_safe until _reset() */
 
 typedef double numerical_real_t;  /* the precision of the build */
 
@@ -47,9 +64,6 @@ typedef struct {
     numerical_real_t S[NUMERICAL_NM];        /* discounted sums of e_pi^2 up to k-1, eq. (50) (unused by the activation rule) */
     numerical_real_t J[NUMERICAL_NM];        /* criteria J_i(k-1) of the activation rule */
     numerical_real_t mu_prev[NUMERICAL_NM];  /* activations mu(u(k-1)), eq. (3), kept from sample k-1 */
-    int32_t active_prev;                     /* controller applied at k-1 */
-    uint32_t since_switch;                   /* samples it has been applied, saturated at the dwell time */
-    int32_t compensation;                    /* NUMERICAL_COMPENSATION_OFF, _ALWAYS or _GATED */
     numerical_real_t det_b;                  /* detector baseline b(k-1) of the fault estimate */
     numerical_real_t det_bs;                 /* baseline at the last sample the CUSUM was at rest */
     numerical_real_t det_bf;                 /* baseline frozen at the detection */
@@ -57,9 +71,18 @@ typedef struct {
     numerical_real_t det_gm;                 /* CUSUM g-(k-1) */
     numerical_real_t det_y_ref;              /* y_c(k-1), to see reference changes */
     numerical_real_t det_held;               /* correction of k-1, held while the operating point moves */
+    numerical_real_t ref_prev;               /* the last valid reference y_c, for an invalid one */
+    /* the 32-bit integers after every real, 10 of them: no padding in float or double (-Wpadded) */
+    int32_t active_prev;                     /* controller applied at k-1 */
+    uint32_t since_switch;                   /* samples it has been applied, saturated at the dwell time */
+    int32_t compensation;                    /* NUMERICAL_COMPENSATION_OFF, _ALWAYS or _GATED */
     uint32_t det_since;                      /* samples since a reference change, saturated at the settling time */
     uint32_t det_count;                      /* samples back at the baseline while detected */
     int32_t detected;                        /* 1 while a fault is detected */
+    uint32_t hold_count;                     /* invalid samples in a row, saturated at max_hold */
+    int32_t sensor_lost;                     /* 1 once max_hold invalid samples were seen, until _reset() */
+    int32_t state_invalid;                   /* 1 once the state was found not finite, until _reset() */
+    uint32_t recover;                        /* samples left of ESTIMATE_INVALID after the sensor is back */
 } numerical_state_t;
 
 /* Outputs of sample k. */
@@ -72,11 +95,31 @@ typedef struct {
     numerical_real_t u_i[NUMERICAL_NM];   /* local laws u_i(k), eq. (46), before saturation */
     numerical_real_t J[NUMERICAL_NM];     /* criteria J_i(k) of the activation rule: 1 - mu_i(u(k)) */
     int32_t detected;                     /* 1 while the fault detector reports a sensor fault at sample k */
+    int32_t reserved;                     /* always 0: the 4 bytes that round the struct to 8, explicit (-Wpadded) */
 } numerical_out_t;
 
 /* Set the state for k = 0: z(0) = 0, e_i(-1) = 0, u(-1) = u_initial = 0, J(-1) = 1 - mu(u(-1)),
  * compensation always, no fault detected. Call once before the first numerical_step(). */
 void numerical_init(numerical_state_t *s);
+
+/* Bumpless re-initialisation, for a start or a restart from a running plant, and the only way to
+ * clear NUMERICAL_STATUS_SENSOR_LOST or _STATE_INVALID: y_meas = y(k) as now measured, u_applied = the
+ * input now applied (input units). Each partial model is put at its equilibrium under u_applied,
+ * f-hat takes the rest of y_meas, the controller with the largest activation is applied and the
+ * integrators are set so that every law gives u_applied: the next numerical_step() gives u_applied plus
+ * one sample of integral action (k_e T (y_c - y~)). The compensation mode is kept. */
+void numerical_reset(numerical_state_t *s, numerical_real_t y_meas, numerical_real_t u_applied);
+
+/* One sample of manual mode, instead of numerical_step(), while the operator (or an override, or an
+ * actuator limit outside the controller) sets the input: y_meas = y(k), u_applied = the u(k)
+ * actually applied (input units). The observer predicts with u_applied, the supervisor keeps its
+ * rule, and every integrator is back-calculated so that its law gives u_applied one sample ahead
+ * (with the integral increment of the last valid reference y_c, which the detector and the criteria
+ * see too): the first numerical_step() after it gives u_applied but for one sample's change of
+ * x-hat and y~ (bumpless return to automatic). Sensor loss is handled as in numerical_step(); a
+ * u_applied that is NaN or infinite is taken as u(k-1). Nothing is output: a latched
+ * NUMERICAL_STATUS_SENSOR_LOST or _STATE_INVALID shows in the next numerical_step(). */
+void numerical_track(numerical_state_t *s, numerical_real_t y_meas, numerical_real_t u_applied);
 
 /* Select the fault compensation: NUMERICAL_COMPENSATION_OFF (0, the nominal bank of eqs. (4)-(6),
  * whose integrators integrate y_c - y_meas), _ALWAYS (1, eqs. (46)-(49)). Returns 0; or -1, leaving the mode unchanged, for any other value * (_GATED too: this design has no calibrated detector). Takes effect at the next sample. */

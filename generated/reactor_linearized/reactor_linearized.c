@@ -11,6 +11,7 @@
  */
 #include "reactor_linearized.h"
 
+#include <float.h>
 #include <math.h>
 #include <stdint.h>
 
@@ -43,6 +44,13 @@ static const reactor_linearized_real_t REACTOR_LINEARIZED_C2[2] = { 1.0, 0.0 };
 /* LQ state gain k_x2 of K_2 = [k_x2, k_e2], eq. (6) */
 static const reactor_linearized_real_t REACTOR_LINEARIZED_KX2[2] = { 4.193919693471428, 3.8644742002469203 };
 
+/* Equilibria per unit input (I - A_i)^-1 B_i of the partial models, for _reset() (0: no equilibrium) */
+static const reactor_linearized_real_t REACTOR_LINEARIZED_XEQ0[2] = { 0.2161777646964413, 0.22694526177867816 };
+static const reactor_linearized_real_t REACTOR_LINEARIZED_XOFF0[2] = { 1.1999024899226545, 1.2134551848905917 };  /* (I - A_i)^-1 a_i */
+static const reactor_linearized_real_t REACTOR_LINEARIZED_XEQ1[2] = { 0.17772040824373142, 0.1867370292244029 };
+static const reactor_linearized_real_t REACTOR_LINEARIZED_XOFF1[2] = { 4.1263100580894045, 4.274138462077147 };  /* (I - A_i)^-1 a_i */
+static const reactor_linearized_real_t REACTOR_LINEARIZED_XEQ2[2] = { 0.16028167667006402, 0.16780341141633753 };
+static const reactor_linearized_real_t REACTOR_LINEARIZED_XOFF2[2] = { 6.9496711388814365, 7.351989354340157 };  /* (I - A_i)^-1 a_i */
 /* Integral gains k_ei, eq. (6) */
 static const reactor_linearized_real_t REACTOR_LINEARIZED_KE[3] = { -0.003096108797712465, -0.0031008571275165757, -0.003103502015572221 };
 /* Activation centers c_i, eq. (3) */
@@ -70,6 +78,10 @@ static const reactor_linearized_real_t REACTOR_LINEARIZED_KEEP = 0.95;          
 static const uint32_t REACTOR_LINEARIZED_DWELL = 3u;                                   /* minimum dwell time, samples */
 static const reactor_linearized_real_t REACTOR_LINEARIZED_ZERO = 0.0;
 static const reactor_linearized_real_t REACTOR_LINEARIZED_ONE = 1.0;
+static const reactor_linearized_real_t REACTOR_LINEARIZED_U_SAFE = 0.0;                /* u of a lost sensor or an invalid state */
+static const uint32_t REACTOR_LINEARIZED_MAX_HOLD = 50u;                               /* invalid samples in a row before u_safe */
+static const uint32_t REACTOR_LINEARIZED_RECOVER = 204u;                               /* samples of ESTIMATE_INVALID after the sensor is back */
+static const reactor_linearized_real_t REACTOR_LINEARIZED_REAL_MAX = DBL_MAX;          /* the largest finite value */
 /* Fault detector (docs/method.md, "Detection-gated compensation"), calibrated by mmdesign design */
 static const reactor_linearized_real_t REACTOR_LINEARIZED_DET_LAMBDA = 0.02;            /* baseline forgetting */
 static const reactor_linearized_real_t REACTOR_LINEARIZED_DET_NU = 0.6090726355882764;  /* CUSUM drift, K */
@@ -257,10 +269,38 @@ static reactor_linearized_real_t reactor_linearized_detector(reactor_linearized_
     return correction;
 }
 
+/* 1 if every real of the state is finite (|v| <= the largest finite double; false for NaN). */
+static int32_t reactor_linearized_state_finite(const reactor_linearized_state_t *s)
+{
+    const reactor_linearized_real_t scalars[11] = { s->e, s->u_prev, s->f_hat_prev, s->det_b, s->det_bs, s->det_bf,
+                                            s->det_gp, s->det_gm, s->det_y_ref, s->det_held, s->ref_prev };
+    int32_t ok = 1;
+    uint32_t i;
+
+    for (i = 0u; i < REACTOR_LINEARIZED_NX; ++i) {
+        if (!(fabs(s->z[i]) <= REACTOR_LINEARIZED_REAL_MAX)) {
+            ok = 0;
+        }
+    }
+    for (i = 0u; i < REACTOR_LINEARIZED_NM; ++i) {
+        if (!(fabs(s->S[i]) <= REACTOR_LINEARIZED_REAL_MAX) || !(fabs(s->J[i]) <= REACTOR_LINEARIZED_REAL_MAX)
+            || !(fabs(s->mu_prev[i]) <= REACTOR_LINEARIZED_REAL_MAX) || !(fabs(s->e_i[i]) <= REACTOR_LINEARIZED_REAL_MAX)) {
+            ok = 0;
+        }
+    }
+    for (i = 0u; i < 11u; ++i) {
+        if (!(fabs(scalars[i]) <= REACTOR_LINEARIZED_REAL_MAX)) {
+            ok = 0;
+        }
+    }
+    return ok;
+}
+
 /* ---------------------------------------------------------------- API */
 
-/* State for k = 0 (see reactor_linearized.h): z(0) = 0, e_i(-1) = 0, u(-1) = u_initial, J(-1) = 1 - mu(u_initial). */
-void reactor_linearized_init(reactor_linearized_state_t *s)
+/* State for k = 0 (see reactor_linearized.h): z(0) = 0, e_i(-1) = 0, u(-1) = u_initial, J(-1) = 1 - mu(u_initial);
+ * shared by _init() and _reset(). */
+static void reactor_linearized_start(reactor_linearized_state_t *s)
 {
     uint32_t i;
 
@@ -289,6 +329,76 @@ void reactor_linearized_init(reactor_linearized_state_t *s)
     s->det_since = 0u;
     s->det_count = 0u;
     s->detected = 0;
+    s->hold_count = 0u;
+    s->sensor_lost = 0;
+    s->state_invalid = 0;
+    s->recover = 0u;
+    s->ref_prev = REACTOR_LINEARIZED_ZERO;
+}
+
+/* State for k = 0 (see reactor_linearized.h). */
+void reactor_linearized_init(reactor_linearized_state_t *s)
+{
+    reactor_linearized_start(s);
+}
+
+/* Bumpless re-initialisation at the measured y and the applied u (see reactor_linearized.h): the partial
+ * models at their equilibria under u, f-hat the rest of y, the controller of the largest
+ * activation applied, the integrators set so that the laws give u (every law). Clears
+ * SENSOR_LOST and STATE_INVALID; keeps the compensation mode. mmdesign.reference.reset_state is
+ * its twin. */
+void reactor_linearized_reset(reactor_linearized_state_t *s, reactor_linearized_real_t y_meas, reactor_linearized_real_t u_applied)
+{
+    reactor_linearized_real_t w[7];
+    reactor_linearized_real_t c[3];
+    reactor_linearized_real_t cw[3];
+    reactor_linearized_real_t u_i[3];
+    reactor_linearized_real_t y_model = REACTOR_LINEARIZED_ZERO;
+    reactor_linearized_real_t f0;
+    reactor_linearized_real_t y_off;
+    reactor_linearized_real_t best;
+    int32_t compensation = s->compensation;
+    int32_t a = 0;
+    uint32_t i;
+
+    reactor_linearized_start(s);
+    s->compensation = compensation;
+    s->z[0] = (REACTOR_LINEARIZED_XEQ0[0] * u_applied) + REACTOR_LINEARIZED_XOFF0[0];
+    s->z[1] = (REACTOR_LINEARIZED_XEQ0[1] * u_applied) + REACTOR_LINEARIZED_XOFF0[1];
+    s->z[2] = (REACTOR_LINEARIZED_XEQ1[0] * u_applied) + REACTOR_LINEARIZED_XOFF1[0];
+    s->z[3] = (REACTOR_LINEARIZED_XEQ1[1] * u_applied) + REACTOR_LINEARIZED_XOFF1[1];
+    s->z[4] = (REACTOR_LINEARIZED_XEQ2[0] * u_applied) + REACTOR_LINEARIZED_XOFF2[0];
+    s->z[5] = (REACTOR_LINEARIZED_XEQ2[1] * u_applied) + REACTOR_LINEARIZED_XOFF2[1];
+    s->z[6] = REACTOR_LINEARIZED_ZERO;
+    reactor_linearized_activations(u_applied, s->mu_prev);
+    reactor_linearized_blocks(s->z, u_applied, w, c, cw);
+    for (i = 0u; i < REACTOR_LINEARIZED_NM; ++i) {
+        y_model = y_model + (s->mu_prev[i] * c[i]);
+        s->J[i] = REACTOR_LINEARIZED_ONE - s->mu_prev[i];
+    }
+    f0 = (y_meas - y_model) / REACTOR_LINEARIZED_F;
+    y_off = (s->mu_prev[0] * REACTOR_LINEARIZED_COFF[0]) + (s->mu_prev[1] * REACTOR_LINEARIZED_COFF[1]) + (s->mu_prev[2] * REACTOR_LINEARIZED_COFF[2]);
+    s->z[6] = f0 + (REACTOR_LINEARIZED_E_F * (y_meas - y_off));
+    best = s->mu_prev[0];
+    for (i = 1u; i < REACTOR_LINEARIZED_NM; ++i) {
+        if (s->mu_prev[i] > best) {
+            best = s->mu_prev[i];
+            a = (int32_t)i;
+        }
+    }
+    reactor_linearized_laws(s->z, s->e_i, u_i);  /* e_i = 0 after _start(): u_i = -k_xi x_i */
+    for (i = 0u; i < REACTOR_LINEARIZED_NM; ++i) {
+        s->e_i[i] = -(u_applied - u_i[i]) / REACTOR_LINEARIZED_KE[i];
+    }
+    s->e = s->e_i[a];
+    s->u_prev = u_applied;
+    s->f_hat_prev = f0;
+    s->active_prev = a;
+    s->det_b = f0;
+    s->det_bs = f0;
+    s->det_bf = f0;
+    s->det_y_ref = y_meas;
+    s->ref_prev = y_meas;
 }
 
 /* Compensation mode from the next sample on (see reactor_linearized.h): 0, or -1 and the mode unchanged for
@@ -307,10 +417,12 @@ int32_t reactor_linearized_set_compensation(reactor_linearized_state_t *s, int32
     return result;
 }
 
-/* One sample k: y_meas = y(k), y_ref = y_c(k) in K; writes u(k) and the estimates of
- * sample k to *out and advances *s to sample k+1. Steps 1-8 below are those of docs/method.md,
- * "Timing of one sample k", block for block as in mmdesign/reference.py. */
-void reactor_linearized_step(reactor_linearized_state_t *s, reactor_linearized_real_t y_meas, reactor_linearized_real_t y_ref, reactor_linearized_out_t *out)
+/* One sample k, automatic (manual = 0: u(k) from the supervisor, second = y_c(k)) or manual
+ * (manual = 1: u(k) = second, the applied u; the integrators back-calculated so that every law
+ * gives it). Steps 0-8 are those of docs/method.md, "Timing of one sample k", block for block as
+ * in mmdesign.reference._controller. */
+static void reactor_linearized_sample(reactor_linearized_state_t *s, reactor_linearized_real_t y_meas, reactor_linearized_real_t second, int32_t manual,
+                              reactor_linearized_out_t *out)
 {
     reactor_linearized_real_t *const xhat = out->xhat;  /* x-hat(k) is computed in place in the output */
     reactor_linearized_real_t w[7];
@@ -318,44 +430,68 @@ void reactor_linearized_step(reactor_linearized_state_t *s, reactor_linearized_r
     reactor_linearized_real_t cw[3];
     reactor_linearized_real_t mu_now[3];
     reactor_linearized_real_t y_tilde;
-    reactor_linearized_real_t y_off;
     reactor_linearized_real_t correction;
     reactor_linearized_real_t delta_e;
     reactor_linearized_real_t e_new[3];
     reactor_linearized_real_t u_sel;
     reactor_linearized_real_t ke_sel;
-    reactor_linearized_real_t u_held;
     reactor_linearized_real_t u_unsat;
     reactor_linearized_real_t u;
     reactor_linearized_real_t best;
     reactor_linearized_real_t y_now;
     reactor_linearized_real_t y_next;
     reactor_linearized_real_t innovation;
+    reactor_linearized_real_t y;
+    reactor_linearized_real_t yc;
+    reactor_linearized_real_t u_man = s->u_prev;
+    int32_t y_ok;
+    int32_t second_ok;
     int32_t windup;
     int32_t candidate;
     int32_t active;
     uint32_t i;
 
-    if (!(fabs(y_meas) <= REACTOR_LINEARIZED_INPUT_LIMIT) || !(fabs(y_ref) <= REACTOR_LINEARIZED_INPUT_LIMIT)) {
-        /* Invalid measurement or reference (NaN, infinite, or beyond the input limit, where the
-         * observer could overflow): hold u(k) = u(k-1), do not update the observer. */
-        out->u = s->u_prev;
+    /* 0. Guard (docs/firmware.md, "Sensor loss and state integrity"). A state that is not finite
+     * (corrupted memory), now or since the last _reset(): u_safe and STATE_INVALID, latched. */
+    if ((s->state_invalid != 0) || (reactor_linearized_state_finite(s) == 0)) {
+        s->state_invalid = 1;
+        out->u = REACTOR_LINEARIZED_U_SAFE;
         out->f_hat = s->f_hat_prev;
         out->active = s->active_prev;
-        out->status = REACTOR_LINEARIZED_STATUS_INPUT_INVALID;
+        out->status = REACTOR_LINEARIZED_STATUS_STATE_INVALID;
         out->detected = s->detected;
-        out->xhat[0] = s->z[0];
-        out->xhat[1] = s->z[1];
-        out->xhat[2] = s->z[2];
-        out->xhat[3] = s->z[3];
-        out->xhat[4] = s->z[4];
-        out->xhat[5] = s->z[5];
-        out->xhat[6] = s->z[6];
+        for (i = 0u; i < REACTOR_LINEARIZED_NX; ++i) {
+            xhat[i] = s->z[i];
+        }
         for (i = 0u; i < REACTOR_LINEARIZED_NM; ++i) {
             out->u_i[i] = REACTOR_LINEARIZED_ZERO;
             out->J[i] = s->J[i];
         }
         return;
+    }
+    /* An invalid reading (NaN, infinite, or beyond the input limit, where the observer could
+     * overflow) is a lost sample: the observer's prediction C-bar(k) x-hat(k) stands in for y(k),
+     * x-hat(k) = [z(k); f-hat of the last valid sample], there is no innovation, the detector
+     * waits. After MAX_HOLD lost samples in a row, u = u_safe and SENSOR_LOST latch until
+     * _reset(). An invalid reference is replaced by the last valid one; in manual mode the
+     * detector sees the last valid reference, and a u_applied that is not finite is taken as u(k-1). */
+    y_ok = 0;
+    if (fabs(y_meas) <= REACTOR_LINEARIZED_INPUT_LIMIT) {
+        y_ok = 1;
+    }
+    second_ok = 0;
+    yc = s->ref_prev;
+    if (manual != 0) {
+        if (fabs(second) <= REACTOR_LINEARIZED_REAL_MAX) {
+            u_man = second;
+            second_ok = 1;
+        }
+    } else if (fabs(second) <= REACTOR_LINEARIZED_INPUT_LIMIT) {
+        yc = second;
+        s->ref_prev = second;
+        second_ok = 1;
+    } else {
+        /* an invalid reference: the last valid one */
     }
 
     /* 1. x-hat(k) = z(k) - E-bar y(k), eq. (14): only the fault entry of E-bar is nonzero. */
@@ -365,23 +501,40 @@ void reactor_linearized_step(reactor_linearized_state_t *s, reactor_linearized_r
     xhat[3] = s->z[3];
     xhat[4] = s->z[4];
     xhat[5] = s->z[5];
-    /* y(k) less the known output offset sum_i mu_i(u(k-1)) c0_i of the models at operating points */
-    y_off = (s->mu_prev[0] * REACTOR_LINEARIZED_COFF[0]) + (s->mu_prev[1] * REACTOR_LINEARIZED_COFF[1]) + (s->mu_prev[2] * REACTOR_LINEARIZED_COFF[2]);
-    xhat[6] = s->z[6] - (REACTOR_LINEARIZED_E_F * (y_meas - y_off));
+    if (y_ok != 0) {
+        s->hold_count = 0u;
+        y = y_meas;
+        /* y(k) less the known output offset sum_i mu_i(u(k-1)) c0_i of the models at operating points */
+        const reactor_linearized_real_t y_off = (s->mu_prev[0] * REACTOR_LINEARIZED_COFF[0]) + (s->mu_prev[1] * REACTOR_LINEARIZED_COFF[1]) + (s->mu_prev[2] * REACTOR_LINEARIZED_COFF[2]);
+        xhat[6] = s->z[6] - (REACTOR_LINEARIZED_E_F * (y - y_off));
+    } else {
+        if (s->hold_count < REACTOR_LINEARIZED_MAX_HOLD) {
+            s->hold_count = s->hold_count + 1u;
+        }
+        if (s->hold_count >= REACTOR_LINEARIZED_MAX_HOLD) {
+            s->sensor_lost = 1;
+        }
+        xhat[6] = s->f_hat_prev;
+        reactor_linearized_blocks(xhat, s->u_prev, w, c, cw);  /* c[i] = C_i x-hat_i(k) (+ c0_i) */
+        y = REACTOR_LINEARIZED_F * xhat[6];
+        y = y + (s->mu_prev[0] * c[0]);
+        y = y + (s->mu_prev[1] * c[1]);
+        y = y + (s->mu_prev[2] * c[2]);
+    }
 
     /* 2. The regulated output, eqs. (47)-(49): y(k) - F f-hat(k) with compensation, y(k) without,
      * y(k) - F (f-hat(k) - b_s) while the detector reports a fault in gated mode. */
-    correction = reactor_linearized_detector(s, xhat[6], y_ref);
+    correction = (y_ok != 0) ? reactor_linearized_detector(s, xhat[6], yc) : s->det_held;
     if (s->compensation == REACTOR_LINEARIZED_COMPENSATION_GATED) {
-        y_tilde = y_meas - (REACTOR_LINEARIZED_F * correction);
+        y_tilde = y - (REACTOR_LINEARIZED_F * correction);
     } else if (s->compensation != REACTOR_LINEARIZED_COMPENSATION_OFF) {
-        y_tilde = y_meas - (REACTOR_LINEARIZED_F * xhat[6]);
+        y_tilde = y - (REACTOR_LINEARIZED_F * xhat[6]);
     } else {
-        y_tilde = y_meas;
+        y_tilde = y;
     }
 
     /* 3. Integral errors e_i(k) = e_i(k-1) + T (y_c(k) - y~(k)), one per controller, eqs. (4), (48). */
-    delta_e = REACTOR_LINEARIZED_T * (y_ref - y_tilde);
+    delta_e = REACTOR_LINEARIZED_T * (yc - y_tilde);
     for (i = 0u; i < REACTOR_LINEARIZED_NM; ++i) {
         e_new[i] = s->e_i[i] + delta_e;
     }
@@ -413,29 +566,47 @@ void reactor_linearized_step(reactor_linearized_state_t *s, reactor_linearized_r
     }
     u_sel = out->u_i[active];  /* the applied law u(k) = u_active(k), eq. (52), before the limits */
     ke_sel = REACTOR_LINEARIZED_KE[active];
-    /* Anti-windup by conditional integration: skip the increment when the applied law without it is
-     * already beyond a limit and the increment pushes it further. */
-    u_held = u_sel + (ke_sel * delta_e);
     windup = 0;
-    if (((u_held > REACTOR_LINEARIZED_U_MAX) && (u_sel > u_held)) || ((u_held < REACTOR_LINEARIZED_U_MIN) && (u_sel < u_held))) {
-        windup = 1;
-    }
-    if (windup != 0) {
+    if (manual != 0) {
+        /* Manual mode: u(k) is the applied u; every integrator is back-calculated so that its law
+         * gives it one sample ahead, with e_i(k) + T (y_c - y~(k)) at the last valid reference: the
+         * first automatic sample gives u_applied (bumpless return to automatic). */
+        u_unsat = u_man;
+        u = u_man;
         for (i = 0u; i < REACTOR_LINEARIZED_NM; ++i) {
-            out->u_i[i] = out->u_i[i] + (REACTOR_LINEARIZED_KE[i] * delta_e);
+            s->e_i[i] = (e_new[i] + ((out->u_i[i] - u) / REACTOR_LINEARIZED_KE[i])) - delta_e;
         }
-        u_unsat = u_held;
     } else {
-        for (i = 0u; i < REACTOR_LINEARIZED_NM; ++i) {
-            s->e_i[i] = e_new[i];
+        /* Anti-windup by conditional integration: skip the increment when the applied law without
+         * it is already beyond a limit and the increment pushes it further. A lost sensor holds the
+         * integrators until _reset(). */
+        const reactor_linearized_real_t u_held = u_sel + (ke_sel * delta_e);
+
+        if (((u_held > REACTOR_LINEARIZED_U_MAX) && (u_sel > u_held)) || ((u_held < REACTOR_LINEARIZED_U_MIN) && (u_sel < u_held))) {
+            windup = 1;
         }
-        u_unsat = u_sel;
-    }
-    u = fmin(fmax(u_unsat, REACTOR_LINEARIZED_U_MIN), REACTOR_LINEARIZED_U_MAX);
-    /* Bumpless transfer (Hanus conditioning): every integrator is back-calculated so that its law
-     * gives the applied u(k); for the applied law, unsaturated, this leaves its integration as is. */
-    for (i = 0u; i < REACTOR_LINEARIZED_NM; ++i) {
-        s->e_i[i] = s->e_i[i] + ((out->u_i[i] - u) / REACTOR_LINEARIZED_KE[i]);
+        if (windup != 0) {
+            for (i = 0u; i < REACTOR_LINEARIZED_NM; ++i) {
+                out->u_i[i] = out->u_i[i] + (REACTOR_LINEARIZED_KE[i] * delta_e);
+            }
+            u_unsat = u_held;
+        } else {
+            if (s->sensor_lost == 0) {
+                for (i = 0u; i < REACTOR_LINEARIZED_NM; ++i) {
+                    s->e_i[i] = e_new[i];
+                }
+            }
+            u_unsat = u_sel;
+        }
+        u = (s->sensor_lost != 0) ? REACTOR_LINEARIZED_U_SAFE : fmin(fmax(u_unsat, REACTOR_LINEARIZED_U_MIN), REACTOR_LINEARIZED_U_MAX);
+        /* Bumpless transfer (Hanus conditioning): every integrator is back-calculated so that its
+         * law gives the applied u(k); for the applied law, unsaturated, this leaves its integration
+         * as is. */
+        if (s->sensor_lost == 0) {
+            for (i = 0u; i < REACTOR_LINEARIZED_NM; ++i) {
+                s->e_i[i] = s->e_i[i] + ((out->u_i[i] - u) / REACTOR_LINEARIZED_KE[i]);
+            }
+        }
     }
     s->e = s->e_i[active];
 
@@ -467,7 +638,7 @@ void reactor_linearized_step(reactor_linearized_state_t *s, reactor_linearized_r
     y_now = y_now + (s->mu_prev[2] * c[2]);
     y_next = y_next + (mu_now[2] * cw[2]);
     w[6] = w[6] + (REACTOR_LINEARIZED_E_F * y_next);
-    innovation = y_meas - y_now;
+    innovation = y - y_now;  /* 0 for a lost sample: y is then the same prediction */
     s->z[0] = w[0] + (REACTOR_LINEARIZED_KBAR[0] * innovation);
     s->z[1] = w[1] + (REACTOR_LINEARIZED_KBAR[1] * innovation);
     s->z[2] = w[2] + (REACTOR_LINEARIZED_KBAR[2] * innovation);
@@ -487,12 +658,46 @@ void reactor_linearized_step(reactor_linearized_state_t *s, reactor_linearized_r
     out->f_hat = xhat[6];
     out->active = active;
     out->status = 0u;
-    if ((u_unsat > REACTOR_LINEARIZED_U_MAX) || (u_unsat < REACTOR_LINEARIZED_U_MIN)) {
+    if ((manual == 0) && ((u_unsat > REACTOR_LINEARIZED_U_MAX) || (u_unsat < REACTOR_LINEARIZED_U_MIN))) {
         out->status = REACTOR_LINEARIZED_STATUS_SATURATED;
     }
     /* the integrator is held by conditional integration, or back-calculated to the limit */
     if ((windup != 0) || (out->status != 0u)) {
         out->status = out->status | REACTOR_LINEARIZED_STATUS_INTEGRATOR_HELD;
     }
+    if (s->sensor_lost != 0) {
+        out->status = out->status | REACTOR_LINEARIZED_STATUS_SENSOR_LOST;
+    }
+    if (y_ok == 0) {
+        s->recover = REACTOR_LINEARIZED_RECOVER;
+    } else if (s->recover > 0u) {
+        s->recover = s->recover - 1u;
+    } else {
+        /* re-converged: the counter stays at 0 */
+    }
+    if ((y_ok == 0) || (s->recover > 0u)) {
+        out->status = out->status | REACTOR_LINEARIZED_STATUS_ESTIMATE_INVALID;
+    }
+    if ((y_ok == 0) || (second_ok == 0)) {
+        out->status = out->status | REACTOR_LINEARIZED_STATUS_INPUT_INVALID;
+    }
     out->detected = s->detected;
+    out->reserved = 0;
+}
+
+/* One sample k of automatic operation (see reactor_linearized.h): y_meas = y(k), y_ref = y_c(k) in K;
+ * writes u(k) and the estimates of sample k to *out and advances *s to sample k+1. */
+void reactor_linearized_step(reactor_linearized_state_t *s, reactor_linearized_real_t y_meas, reactor_linearized_real_t y_ref, reactor_linearized_out_t *out)
+{
+    reactor_linearized_sample(s, y_meas, y_ref, 0, out);
+}
+
+/* One sample k of manual mode (see reactor_linearized.h): u_applied = the u applied at sample k (W).
+ * The outputs of the sample are not returned (the application knows its u); a latched
+ * SENSOR_LOST or STATE_INVALID shows in the status of the next reactor_linearized_step(). */
+void reactor_linearized_track(reactor_linearized_state_t *s, reactor_linearized_real_t y_meas, reactor_linearized_real_t u_applied)
+{
+    reactor_linearized_out_t out = { 0 };  /* the universal zero initializer */
+
+    reactor_linearized_sample(s, y_meas, u_applied, 1, &out);
 }

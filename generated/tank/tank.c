@@ -11,6 +11,7 @@
  */
 #include "tank.h"
 
+#include <float.h>
 #include <math.h>
 #include <stdint.h>
 
@@ -43,6 +44,10 @@ static const tank_real_t TANK_C2[2] = { 1.0, 0.0 };
 /* LQ state gain k_x2 of K_2 = [k_x2, k_e2], eq. (6) */
 static const tank_real_t TANK_KX2[2] = { 6.753335589498697, 6.2138025272213655 };
 
+/* Equilibria per unit input (I - A_i)^-1 B_i of the partial models, for _reset() (0: no equilibrium) */
+static const tank_real_t TANK_XEQ0[2] = { 0.977475345713016, -0.8287802885724672 };
+static const tank_real_t TANK_XEQ1[2] = { 1.0474219118383794, -0.5396610620554307 };
+static const tank_real_t TANK_XEQ2[2] = { 0.9582804274139602, -0.6421289828501792 };
 /* Integral gains k_ei, eq. (6) */
 static const tank_real_t TANK_KE[3] = { -0.009043385723612768, -0.008846396486806905, -0.008855826132983411 };
 /* k_ei * T, the divisor of the fictitious reference (51) */
@@ -66,6 +71,10 @@ static const tank_real_t TANK_BETA = 1.0;
 static const tank_real_t TANK_KEEP = 1.0;                    /* 1 - hysteresis: switch if J_c < KEEP J_active */
 static const uint32_t TANK_DWELL = 0u;                       /* minimum dwell time, samples */
 static const tank_real_t TANK_ZERO = 0.0;
+static const tank_real_t TANK_U_SAFE = 0.0;                  /* u of a lost sensor or an invalid state */
+static const uint32_t TANK_MAX_HOLD = 50u;                   /* invalid samples in a row before u_safe */
+static const uint32_t TANK_RECOVER = 106u;                   /* samples of ESTIMATE_INVALID after the sensor is back */
+static const tank_real_t TANK_REAL_MAX = DBL_MAX;            /* the largest finite value */
 /* Fault detector (docs/method.md, "Detection-gated compensation"), calibrated by mmdesign design */
 static const tank_real_t TANK_DET_LAMBDA = 0.02;              /* baseline forgetting */
 static const tank_real_t TANK_DET_NU = 0.019298478957035268;  /* CUSUM drift, m */
@@ -253,10 +262,38 @@ static tank_real_t tank_detector(tank_state_t *s, tank_real_t r, tank_real_t y_r
     return correction;
 }
 
+/* 1 if every real of the state is finite (|v| <= the largest finite double; false for NaN). */
+static int32_t tank_state_finite(const tank_state_t *s)
+{
+    const tank_real_t scalars[11] = { s->e, s->u_prev, s->f_hat_prev, s->det_b, s->det_bs, s->det_bf,
+                                            s->det_gp, s->det_gm, s->det_y_ref, s->det_held, s->ref_prev };
+    int32_t ok = 1;
+    uint32_t i;
+
+    for (i = 0u; i < TANK_NX; ++i) {
+        if (!(fabs(s->z[i]) <= TANK_REAL_MAX)) {
+            ok = 0;
+        }
+    }
+    for (i = 0u; i < TANK_NM; ++i) {
+        if (!(fabs(s->S[i]) <= TANK_REAL_MAX) || !(fabs(s->J[i]) <= TANK_REAL_MAX)
+            || !(fabs(s->mu_prev[i]) <= TANK_REAL_MAX) || !(fabs(s->e_i[i]) <= TANK_REAL_MAX)) {
+            ok = 0;
+        }
+    }
+    for (i = 0u; i < 11u; ++i) {
+        if (!(fabs(scalars[i]) <= TANK_REAL_MAX)) {
+            ok = 0;
+        }
+    }
+    return ok;
+}
+
 /* ---------------------------------------------------------------- API */
 
-/* State for k = 0 (see tank.h): z(0) = 0, e_i(-1) = 0, u(-1) = u_initial, J(-1) = 0. */
-void tank_init(tank_state_t *s)
+/* State for k = 0 (see tank.h): z(0) = 0, e_i(-1) = 0, u(-1) = u_initial, J(-1) = 0;
+ * shared by _init() and _reset(). */
+static void tank_start(tank_state_t *s)
 {
     uint32_t i;
 
@@ -285,6 +322,73 @@ void tank_init(tank_state_t *s)
     s->det_since = 0u;
     s->det_count = 0u;
     s->detected = 0;
+    s->hold_count = 0u;
+    s->sensor_lost = 0;
+    s->state_invalid = 0;
+    s->recover = 0u;
+    s->ref_prev = TANK_ZERO;
+}
+
+/* State for k = 0 (see tank.h). */
+void tank_init(tank_state_t *s)
+{
+    tank_start(s);
+}
+
+/* Bumpless re-initialisation at the measured y and the applied u (see tank.h): the partial
+ * models at their equilibria under u, f-hat the rest of y, the controller of the largest
+ * activation applied, the integrators set so that the laws give u (transfer none: the applied law's, shared). Clears
+ * SENSOR_LOST and STATE_INVALID; keeps the compensation mode. mmdesign.reference.reset_state is
+ * its twin. */
+void tank_reset(tank_state_t *s, tank_real_t y_meas, tank_real_t u_applied)
+{
+    tank_real_t w[7];
+    tank_real_t c[3];
+    tank_real_t cw[3];
+    tank_real_t u_i[3];
+    tank_real_t y_model = TANK_ZERO;
+    tank_real_t f0;
+    tank_real_t best;
+    int32_t compensation = s->compensation;
+    int32_t a = 0;
+    uint32_t i;
+
+    tank_start(s);
+    s->compensation = compensation;
+    s->z[0] = TANK_XEQ0[0] * u_applied;
+    s->z[1] = TANK_XEQ0[1] * u_applied;
+    s->z[2] = TANK_XEQ1[0] * u_applied;
+    s->z[3] = TANK_XEQ1[1] * u_applied;
+    s->z[4] = TANK_XEQ2[0] * u_applied;
+    s->z[5] = TANK_XEQ2[1] * u_applied;
+    s->z[6] = TANK_ZERO;
+    tank_activations(u_applied, s->mu_prev);
+    tank_blocks(s->z, u_applied, w, c, cw);
+    for (i = 0u; i < TANK_NM; ++i) {
+        y_model = y_model + (s->mu_prev[i] * c[i]);
+    }
+    f0 = (y_meas - y_model) / TANK_F;
+    s->z[6] = f0 + (TANK_E_F * y_meas);
+    best = s->mu_prev[0];
+    for (i = 1u; i < TANK_NM; ++i) {
+        if (s->mu_prev[i] > best) {
+            best = s->mu_prev[i];
+            a = (int32_t)i;
+        }
+    }
+    tank_laws(s->z, s->e_i, u_i);  /* e_i = 0 after _start(): u_i = -k_xi x_i */
+    for (i = 0u; i < TANK_NM; ++i) {
+        s->e_i[i] = -(u_applied - u_i[a]) / TANK_KE[a];
+    }
+    s->e = s->e_i[a];
+    s->u_prev = u_applied;
+    s->f_hat_prev = f0;
+    s->active_prev = a;
+    s->det_b = f0;
+    s->det_bs = f0;
+    s->det_bf = f0;
+    s->det_y_ref = y_meas;
+    s->ref_prev = y_meas;
 }
 
 /* Compensation mode from the next sample on (see tank.h): 0, or -1 and the mode unchanged for
@@ -303,10 +407,12 @@ int32_t tank_set_compensation(tank_state_t *s, int32_t mode)
     return result;
 }
 
-/* One sample k: y_meas = y(k), y_ref = y_c(k) in m; writes u(k) and the estimates of
- * sample k to *out and advances *s to sample k+1. Steps 1-8 below are those of docs/method.md,
- * "Timing of one sample k", block for block as in mmdesign/reference.py. */
-void tank_step(tank_state_t *s, tank_real_t y_meas, tank_real_t y_ref, tank_out_t *out)
+/* One sample k, automatic (manual = 0: u(k) from the supervisor, second = y_c(k)) or manual
+ * (manual = 1: u(k) = second, the applied u; the integrators back-calculated so that every law
+ * gives it). Steps 0-8 are those of docs/method.md, "Timing of one sample k", block for block as
+ * in mmdesign.reference._controller. */
+static void tank_sample(tank_state_t *s, tank_real_t y_meas, tank_real_t second, int32_t manual,
+                              tank_out_t *out)
 {
     tank_real_t *const xhat = out->xhat;  /* x-hat(k) is computed in place in the output */
     tank_real_t w[7];
@@ -319,7 +425,6 @@ void tank_step(tank_state_t *s, tank_real_t y_meas, tank_real_t y_ref, tank_out_
     tank_real_t e_new[3];
     tank_real_t u_sel;
     tank_real_t ke_sel;
-    tank_real_t u_held;
     tank_real_t u_unsat;
     tank_real_t u;
     tank_real_t best;
@@ -327,31 +432,58 @@ void tank_step(tank_state_t *s, tank_real_t y_meas, tank_real_t y_ref, tank_out_
     tank_real_t y_next;
     tank_real_t innovation;
     tank_real_t ep;
+    tank_real_t y;
+    tank_real_t yc;
+    tank_real_t u_man = s->u_prev;
+    tank_real_t e_shared;
+    int32_t y_ok;
+    int32_t second_ok;
     int32_t windup;
     int32_t candidate;
     int32_t active;
     uint32_t i;
 
-    if (!(fabs(y_meas) <= TANK_INPUT_LIMIT) || !(fabs(y_ref) <= TANK_INPUT_LIMIT)) {
-        /* Invalid measurement or reference (NaN, infinite, or beyond the input limit, where the
-         * observer could overflow): hold u(k) = u(k-1), do not update the observer. */
-        out->u = s->u_prev;
+    /* 0. Guard (docs/firmware.md, "Sensor loss and state integrity"). A state that is not finite
+     * (corrupted memory), now or since the last _reset(): u_safe and STATE_INVALID, latched. */
+    if ((s->state_invalid != 0) || (tank_state_finite(s) == 0)) {
+        s->state_invalid = 1;
+        out->u = TANK_U_SAFE;
         out->f_hat = s->f_hat_prev;
         out->active = s->active_prev;
-        out->status = TANK_STATUS_INPUT_INVALID;
+        out->status = TANK_STATUS_STATE_INVALID;
         out->detected = s->detected;
-        out->xhat[0] = s->z[0];
-        out->xhat[1] = s->z[1];
-        out->xhat[2] = s->z[2];
-        out->xhat[3] = s->z[3];
-        out->xhat[4] = s->z[4];
-        out->xhat[5] = s->z[5];
-        out->xhat[6] = s->z[6];
+        for (i = 0u; i < TANK_NX; ++i) {
+            xhat[i] = s->z[i];
+        }
         for (i = 0u; i < TANK_NM; ++i) {
             out->u_i[i] = TANK_ZERO;
             out->J[i] = s->J[i];
         }
         return;
+    }
+    /* An invalid reading (NaN, infinite, or beyond the input limit, where the observer could
+     * overflow) is a lost sample: the observer's prediction C-bar(k) x-hat(k) stands in for y(k),
+     * x-hat(k) = [z(k); f-hat of the last valid sample], there is no innovation, the detector
+     * waits. After MAX_HOLD lost samples in a row, u = u_safe and SENSOR_LOST latch until
+     * _reset(). An invalid reference is replaced by the last valid one; in manual mode the
+     * detector sees the last valid reference, and a u_applied that is not finite is taken as u(k-1). */
+    y_ok = 0;
+    if (fabs(y_meas) <= TANK_INPUT_LIMIT) {
+        y_ok = 1;
+    }
+    second_ok = 0;
+    yc = s->ref_prev;
+    if (manual != 0) {
+        if (fabs(second) <= TANK_REAL_MAX) {
+            u_man = second;
+            second_ok = 1;
+        }
+    } else if (fabs(second) <= TANK_INPUT_LIMIT) {
+        yc = second;
+        s->ref_prev = second;
+        second_ok = 1;
+    } else {
+        /* an invalid reference: the last valid one */
     }
 
     /* 1. x-hat(k) = z(k) - E-bar y(k), eq. (14): only the fault entry of E-bar is nonzero. */
@@ -361,21 +493,38 @@ void tank_step(tank_state_t *s, tank_real_t y_meas, tank_real_t y_ref, tank_out_
     xhat[3] = s->z[3];
     xhat[4] = s->z[4];
     xhat[5] = s->z[5];
-    xhat[6] = s->z[6] - (TANK_E_F * y_meas);
+    if (y_ok != 0) {
+        s->hold_count = 0u;
+        y = y_meas;
+        xhat[6] = s->z[6] - (TANK_E_F * y);
+    } else {
+        if (s->hold_count < TANK_MAX_HOLD) {
+            s->hold_count = s->hold_count + 1u;
+        }
+        if (s->hold_count >= TANK_MAX_HOLD) {
+            s->sensor_lost = 1;
+        }
+        xhat[6] = s->f_hat_prev;
+        tank_blocks(xhat, s->u_prev, w, c, cw);  /* c[i] = C_i x-hat_i(k) (+ c0_i) */
+        y = TANK_F * xhat[6];
+        y = y + (s->mu_prev[0] * c[0]);
+        y = y + (s->mu_prev[1] * c[1]);
+        y = y + (s->mu_prev[2] * c[2]);
+    }
 
     /* 2. The regulated output, eqs. (47)-(49): y(k) - F f-hat(k) with compensation, y(k) without,
      * y(k) - F (f-hat(k) - b_s) while the detector reports a fault in gated mode. */
-    correction = tank_detector(s, xhat[6], y_ref);
+    correction = (y_ok != 0) ? tank_detector(s, xhat[6], yc) : s->det_held;
     if (s->compensation == TANK_COMPENSATION_GATED) {
-        y_tilde = y_meas - (TANK_F * correction);
+        y_tilde = y - (TANK_F * correction);
     } else if (s->compensation != TANK_COMPENSATION_OFF) {
-        y_tilde = y_meas - (TANK_F * xhat[6]);
+        y_tilde = y - (TANK_F * xhat[6]);
     } else {
-        y_tilde = y_meas;
+        y_tilde = y;
     }
 
     /* 3. Integral errors e_i(k) = e_i(k-1) + T (y_c(k) - y~(k)), one per controller, eqs. (4), (48). */
-    delta_e = TANK_T * (y_ref - y_tilde);
+    delta_e = TANK_T * (yc - y_tilde);
     for (i = 0u; i < TANK_NM; ++i) {
         e_new[i] = s->e_i[i] + delta_e;
     }
@@ -404,26 +553,42 @@ void tank_step(tank_state_t *s, tank_real_t y_meas, tank_real_t y_ref, tank_out_
     }
     u_sel = out->u_i[active];  /* the applied law u(k) = u_active(k), eq. (52), before the limits */
     ke_sel = TANK_KE[active];
-    /* Anti-windup by conditional integration: skip the increment when the applied law without it is
-     * already beyond a limit and the increment pushes it further. */
-    u_held = u_sel + (ke_sel * delta_e);
     windup = 0;
-    if (((u_held > TANK_U_MAX) && (u_sel > u_held)) || ((u_held < TANK_U_MIN) && (u_sel < u_held))) {
-        windup = 1;
-    }
-    if (windup != 0) {
+    if (manual != 0) {
+        /* Manual mode: u(k) is the applied u; every integrator is back-calculated so that its law
+         * gives it one sample ahead, with e_i(k) + T (y_c - y~(k)) at the last valid reference: the
+         * first automatic sample gives u_applied (bumpless return to automatic). */
+        u_unsat = u_man;
+        u = u_man;
+        e_shared = (e_new[active] + ((out->u_i[active] - u) / TANK_KE[active])) - delta_e;  /* transfer none: one shared e */
         for (i = 0u; i < TANK_NM; ++i) {
-            out->u_i[i] = out->u_i[i] + (TANK_KE[i] * delta_e);
+            s->e_i[i] = e_shared;
         }
-        u_unsat = u_held;
     } else {
-        for (i = 0u; i < TANK_NM; ++i) {
-            s->e_i[i] = e_new[i];
+        /* Anti-windup by conditional integration: skip the increment when the applied law without
+         * it is already beyond a limit and the increment pushes it further. A lost sensor holds the
+         * integrators until _reset(). */
+        const tank_real_t u_held = u_sel + (ke_sel * delta_e);
+
+        if (((u_held > TANK_U_MAX) && (u_sel > u_held)) || ((u_held < TANK_U_MIN) && (u_sel < u_held))) {
+            windup = 1;
         }
-        u_unsat = u_sel;
+        if (windup != 0) {
+            for (i = 0u; i < TANK_NM; ++i) {
+                out->u_i[i] = out->u_i[i] + (TANK_KE[i] * delta_e);
+            }
+            u_unsat = u_held;
+        } else {
+            if (s->sensor_lost == 0) {
+                for (i = 0u; i < TANK_NM; ++i) {
+                    s->e_i[i] = e_new[i];
+                }
+            }
+            u_unsat = u_sel;
+        }
+        u = (s->sensor_lost != 0) ? TANK_U_SAFE : fmin(fmax(u_unsat, TANK_U_MIN), TANK_U_MAX);
+        /* transfer none: the integrators stay one shared e, integrated for the applied law */
     }
-    u = fmin(fmax(u_unsat, TANK_U_MIN), TANK_U_MAX);
-    /* transfer none: the integrators stay one shared e, integrated for the applied law */
     s->e = s->e_i[active];
 
     /* 6. Per-model signals of sample k: mu(nu_k) = mu(u(k)), eq. (3); c[i] = C_i x-hat_i(k),
@@ -433,15 +598,15 @@ void tank_step(tank_state_t *s, tank_real_t y_meas, tank_real_t y_ref, tank_out_
 
     /* 7. Criteria, eqs. (50)-(51): e_pi(k) = y~(k) - y-hat_ci(k), where y-hat_ci(k) is the
      * reference for which law i would have given the applied u(k). */
-    ep = (((u - out->u_i[0]) / TANK_KET[0]) + y_tilde) - y_ref;
+    ep = (((u - out->u_i[0]) / TANK_KET[0]) + y_tilde) - yc;
     s->S[0] = (TANK_DECAY * s->S[0]) + (ep * ep);
     s->J[0] = (TANK_ZETA * (ep * ep)) + (TANK_BETA * s->S[0]);
     out->J[0] = s->J[0];
-    ep = (((u - out->u_i[1]) / TANK_KET[1]) + y_tilde) - y_ref;
+    ep = (((u - out->u_i[1]) / TANK_KET[1]) + y_tilde) - yc;
     s->S[1] = (TANK_DECAY * s->S[1]) + (ep * ep);
     s->J[1] = (TANK_ZETA * (ep * ep)) + (TANK_BETA * s->S[1]);
     out->J[1] = s->J[1];
-    ep = (((u - out->u_i[2]) / TANK_KET[2]) + y_tilde) - y_ref;
+    ep = (((u - out->u_i[2]) / TANK_KET[2]) + y_tilde) - yc;
     s->S[2] = (TANK_DECAY * s->S[2]) + (ep * ep);
     s->J[2] = (TANK_ZETA * (ep * ep)) + (TANK_BETA * s->S[2]);
     out->J[2] = s->J[2];
@@ -460,7 +625,7 @@ void tank_step(tank_state_t *s, tank_real_t y_meas, tank_real_t y_ref, tank_out_
     y_now = y_now + (s->mu_prev[2] * c[2]);
     y_next = y_next + (mu_now[2] * cw[2]);
     w[6] = w[6] + (TANK_E_F * y_next);
-    innovation = y_meas - y_now;
+    innovation = y - y_now;  /* 0 for a lost sample: y is then the same prediction */
     s->z[0] = w[0] + (TANK_KBAR[0] * innovation);
     s->z[1] = w[1] + (TANK_KBAR[1] * innovation);
     s->z[2] = w[2] + (TANK_KBAR[2] * innovation);
@@ -480,11 +645,45 @@ void tank_step(tank_state_t *s, tank_real_t y_meas, tank_real_t y_ref, tank_out_
     out->f_hat = xhat[6];
     out->active = active;
     out->status = 0u;
-    if ((u_unsat > TANK_U_MAX) || (u_unsat < TANK_U_MIN)) {
+    if ((manual == 0) && ((u_unsat > TANK_U_MAX) || (u_unsat < TANK_U_MIN))) {
         out->status = TANK_STATUS_SATURATED;
     }
     if (windup != 0) {
         out->status = out->status | TANK_STATUS_INTEGRATOR_HELD;
     }
+    if (s->sensor_lost != 0) {
+        out->status = out->status | TANK_STATUS_SENSOR_LOST;
+    }
+    if (y_ok == 0) {
+        s->recover = TANK_RECOVER;
+    } else if (s->recover > 0u) {
+        s->recover = s->recover - 1u;
+    } else {
+        /* re-converged: the counter stays at 0 */
+    }
+    if ((y_ok == 0) || (s->recover > 0u)) {
+        out->status = out->status | TANK_STATUS_ESTIMATE_INVALID;
+    }
+    if ((y_ok == 0) || (second_ok == 0)) {
+        out->status = out->status | TANK_STATUS_INPUT_INVALID;
+    }
     out->detected = s->detected;
+    out->reserved = 0;
+}
+
+/* One sample k of automatic operation (see tank.h): y_meas = y(k), y_ref = y_c(k) in m;
+ * writes u(k) and the estimates of sample k to *out and advances *s to sample k+1. */
+void tank_step(tank_state_t *s, tank_real_t y_meas, tank_real_t y_ref, tank_out_t *out)
+{
+    tank_sample(s, y_meas, y_ref, 0, out);
+}
+
+/* One sample k of manual mode (see tank.h): u_applied = the u applied at sample k (L/s).
+ * The outputs of the sample are not returned (the application knows its u); a latched
+ * SENSOR_LOST or STATE_INVALID shows in the status of the next tank_step(). */
+void tank_track(tank_state_t *s, tank_real_t y_meas, tank_real_t u_applied)
+{
+    tank_out_t out = { 0 };  /* the universal zero initializer */
+
+    tank_sample(s, y_meas, u_applied, 1, &out);
 }

@@ -11,6 +11,7 @@
  */
 #include "zones.h"
 
+#include <float.h>
 #include <math.h>
 #include <stdint.h>
 
@@ -40,6 +41,10 @@ static const zones_real_t ZONES_C2[1] = { 1.0 };
 /* LQ state gain k_x2 of K_2 = [k_x2, k_e2], eq. (6) */
 static const zones_real_t ZONES_KX2[1] = { 0.48450911578275446 };
 
+/* Equilibria per unit input (I - A_i)^-1 B_i of the partial models, for _reset() (0: no equilibrium) */
+static const zones_real_t ZONES_XEQ0[1] = { 0.20000000000000004 };
+static const zones_real_t ZONES_XEQ1[1] = { 0.9999999999999998 };
+static const zones_real_t ZONES_XEQ2[1] = { 5.000000000000001 };
 /* Integral gains k_ei, eq. (6) */
 static const zones_real_t ZONES_KE[3] = { -0.9387064051590694, -0.2031610477695875, -0.044405157654914186 };
 /* Activation centers c_i, eq. (3) */
@@ -59,6 +64,10 @@ static const zones_real_t ZONES_KEEP = 0.8;                  /* 1 - hysteresis: 
 static const uint32_t ZONES_DWELL = 5u;                      /* minimum dwell time, samples */
 static const zones_real_t ZONES_ZERO = 0.0;
 static const zones_real_t ZONES_ONE = 1.0;
+static const zones_real_t ZONES_U_SAFE = 0.0;                /* u of a lost sensor or an invalid state */
+static const uint32_t ZONES_MAX_HOLD = 50u;                  /* invalid samples in a row before u_safe */
+static const uint32_t ZONES_RECOVER = 44u;                   /* samples of ESTIMATE_INVALID after the sensor is back */
+static const zones_real_t ZONES_REAL_MAX = DBL_MAX;          /* the largest finite value */
 
 /* ---------------------------------------------------------------- helpers */
 
@@ -170,10 +179,38 @@ static void zones_laws(const zones_real_t xhat[4], const zones_real_t e[3], zone
     u_i[2] = -((ZONES_KX2[0] * xhat[2])) - (ZONES_KE[2] * e[2]);
 }
 
+/* 1 if every real of the state is finite (|v| <= the largest finite double; false for NaN). */
+static int32_t zones_state_finite(const zones_state_t *s)
+{
+    const zones_real_t scalars[11] = { s->e, s->u_prev, s->f_hat_prev, s->det_b, s->det_bs, s->det_bf,
+                                            s->det_gp, s->det_gm, s->det_y_ref, s->det_held, s->ref_prev };
+    int32_t ok = 1;
+    uint32_t i;
+
+    for (i = 0u; i < ZONES_NX; ++i) {
+        if (!(fabs(s->z[i]) <= ZONES_REAL_MAX)) {
+            ok = 0;
+        }
+    }
+    for (i = 0u; i < ZONES_NM; ++i) {
+        if (!(fabs(s->S[i]) <= ZONES_REAL_MAX) || !(fabs(s->J[i]) <= ZONES_REAL_MAX)
+            || !(fabs(s->mu_prev[i]) <= ZONES_REAL_MAX) || !(fabs(s->e_i[i]) <= ZONES_REAL_MAX)) {
+            ok = 0;
+        }
+    }
+    for (i = 0u; i < 11u; ++i) {
+        if (!(fabs(scalars[i]) <= ZONES_REAL_MAX)) {
+            ok = 0;
+        }
+    }
+    return ok;
+}
+
 /* ---------------------------------------------------------------- API */
 
-/* State for k = 0 (see zones.h): z(0) = 0, e_i(-1) = 0, u(-1) = u_initial, J(-1) = 1 - mu(u_initial). */
-void zones_init(zones_state_t *s)
+/* State for k = 0 (see zones.h): z(0) = 0, e_i(-1) = 0, u(-1) = u_initial, J(-1) = 1 - mu(u_initial);
+ * shared by _init() and _reset(). */
+static void zones_start(zones_state_t *s)
 {
     uint32_t i;
 
@@ -202,6 +239,71 @@ void zones_init(zones_state_t *s)
     s->det_since = 0u;
     s->det_count = 0u;
     s->detected = 0;
+    s->hold_count = 0u;
+    s->sensor_lost = 0;
+    s->state_invalid = 0;
+    s->recover = 0u;
+    s->ref_prev = ZONES_ZERO;
+}
+
+/* State for k = 0 (see zones.h). */
+void zones_init(zones_state_t *s)
+{
+    zones_start(s);
+}
+
+/* Bumpless re-initialisation at the measured y and the applied u (see zones.h): the partial
+ * models at their equilibria under u, f-hat the rest of y, the controller of the largest
+ * activation applied, the integrators set so that the laws give u (every law). Clears
+ * SENSOR_LOST and STATE_INVALID; keeps the compensation mode. mmdesign.reference.reset_state is
+ * its twin. */
+void zones_reset(zones_state_t *s, zones_real_t y_meas, zones_real_t u_applied)
+{
+    zones_real_t w[4];
+    zones_real_t c[3];
+    zones_real_t cw[3];
+    zones_real_t u_i[3];
+    zones_real_t y_model = ZONES_ZERO;
+    zones_real_t f0;
+    zones_real_t best;
+    int32_t compensation = s->compensation;
+    int32_t a = 0;
+    uint32_t i;
+
+    zones_start(s);
+    s->compensation = compensation;
+    s->z[0] = ZONES_XEQ0[0] * u_applied;
+    s->z[1] = ZONES_XEQ1[0] * u_applied;
+    s->z[2] = ZONES_XEQ2[0] * u_applied;
+    s->z[3] = ZONES_ZERO;
+    zones_activations(u_applied, s->mu_prev);
+    zones_blocks(s->z, u_applied, w, c, cw);
+    for (i = 0u; i < ZONES_NM; ++i) {
+        y_model = y_model + (s->mu_prev[i] * c[i]);
+        s->J[i] = ZONES_ONE - s->mu_prev[i];
+    }
+    f0 = (y_meas - y_model) / ZONES_F;
+    s->z[3] = f0 + (ZONES_E_F * y_meas);
+    best = s->mu_prev[0];
+    for (i = 1u; i < ZONES_NM; ++i) {
+        if (s->mu_prev[i] > best) {
+            best = s->mu_prev[i];
+            a = (int32_t)i;
+        }
+    }
+    zones_laws(s->z, s->e_i, u_i);  /* e_i = 0 after _start(): u_i = -k_xi x_i */
+    for (i = 0u; i < ZONES_NM; ++i) {
+        s->e_i[i] = -(u_applied - u_i[i]) / ZONES_KE[i];
+    }
+    s->e = s->e_i[a];
+    s->u_prev = u_applied;
+    s->f_hat_prev = f0;
+    s->active_prev = a;
+    s->det_b = f0;
+    s->det_bs = f0;
+    s->det_bf = f0;
+    s->det_y_ref = y_meas;
+    s->ref_prev = y_meas;
 }
 
 /* Compensation mode from the next sample on (see zones.h): 0, or -1 and the mode unchanged for
@@ -219,10 +321,12 @@ int32_t zones_set_compensation(zones_state_t *s, int32_t mode)
     return result;
 }
 
-/* One sample k: y_meas = y(k), y_ref = y_c(k) in output units; writes u(k) and the estimates of
- * sample k to *out and advances *s to sample k+1. Steps 1-8 below are those of docs/method.md,
- * "Timing of one sample k", block for block as in mmdesign/reference.py. */
-void zones_step(zones_state_t *s, zones_real_t y_meas, zones_real_t y_ref, zones_out_t *out)
+/* One sample k, automatic (manual = 0: u(k) from the supervisor, second = y_c(k)) or manual
+ * (manual = 1: u(k) = second, the applied u; the integrators back-calculated so that every law
+ * gives it). Steps 0-8 are those of docs/method.md, "Timing of one sample k", block for block as
+ * in mmdesign.reference._controller. */
+static void zones_sample(zones_state_t *s, zones_real_t y_meas, zones_real_t second, int32_t manual,
+                              zones_out_t *out)
 {
     zones_real_t *const xhat = out->xhat;  /* x-hat(k) is computed in place in the output */
     zones_real_t w[4];
@@ -235,56 +339,101 @@ void zones_step(zones_state_t *s, zones_real_t y_meas, zones_real_t y_ref, zones
     zones_real_t e_new[3];
     zones_real_t u_sel;
     zones_real_t ke_sel;
-    zones_real_t u_held;
     zones_real_t u_unsat;
     zones_real_t u;
     zones_real_t best;
     zones_real_t y_now;
     zones_real_t y_next;
     zones_real_t innovation;
+    zones_real_t y;
+    zones_real_t yc;
+    zones_real_t u_man = s->u_prev;
+    int32_t y_ok;
+    int32_t second_ok;
     int32_t windup;
     int32_t candidate;
     int32_t active;
     uint32_t i;
 
-    if (!(fabs(y_meas) <= ZONES_INPUT_LIMIT) || !(fabs(y_ref) <= ZONES_INPUT_LIMIT)) {
-        /* Invalid measurement or reference (NaN, infinite, or beyond the input limit, where the
-         * observer could overflow): hold u(k) = u(k-1), do not update the observer. */
-        out->u = s->u_prev;
+    /* 0. Guard (docs/firmware.md, "Sensor loss and state integrity"). A state that is not finite
+     * (corrupted memory), now or since the last _reset(): u_safe and STATE_INVALID, latched. */
+    if ((s->state_invalid != 0) || (zones_state_finite(s) == 0)) {
+        s->state_invalid = 1;
+        out->u = ZONES_U_SAFE;
         out->f_hat = s->f_hat_prev;
         out->active = s->active_prev;
-        out->status = ZONES_STATUS_INPUT_INVALID;
+        out->status = ZONES_STATUS_STATE_INVALID;
         out->detected = s->detected;
-        out->xhat[0] = s->z[0];
-        out->xhat[1] = s->z[1];
-        out->xhat[2] = s->z[2];
-        out->xhat[3] = s->z[3];
+        for (i = 0u; i < ZONES_NX; ++i) {
+            xhat[i] = s->z[i];
+        }
         for (i = 0u; i < ZONES_NM; ++i) {
             out->u_i[i] = ZONES_ZERO;
             out->J[i] = s->J[i];
         }
         return;
     }
+    /* An invalid reading (NaN, infinite, or beyond the input limit, where the observer could
+     * overflow) is a lost sample: the observer's prediction C-bar(k) x-hat(k) stands in for y(k),
+     * x-hat(k) = [z(k); f-hat of the last valid sample], there is no innovation, the detector
+     * waits. After MAX_HOLD lost samples in a row, u = u_safe and SENSOR_LOST latch until
+     * _reset(). An invalid reference is replaced by the last valid one; in manual mode the
+     * detector sees the last valid reference, and a u_applied that is not finite is taken as u(k-1). */
+    y_ok = 0;
+    if (fabs(y_meas) <= ZONES_INPUT_LIMIT) {
+        y_ok = 1;
+    }
+    second_ok = 0;
+    yc = s->ref_prev;
+    if (manual != 0) {
+        if (fabs(second) <= ZONES_REAL_MAX) {
+            u_man = second;
+            second_ok = 1;
+        }
+    } else if (fabs(second) <= ZONES_INPUT_LIMIT) {
+        yc = second;
+        s->ref_prev = second;
+        second_ok = 1;
+    } else {
+        /* an invalid reference: the last valid one */
+    }
 
     /* 1. x-hat(k) = z(k) - E-bar y(k), eq. (14): only the fault entry of E-bar is nonzero. */
     xhat[0] = s->z[0];
     xhat[1] = s->z[1];
     xhat[2] = s->z[2];
-    xhat[3] = s->z[3] - (ZONES_E_F * y_meas);
+    if (y_ok != 0) {
+        s->hold_count = 0u;
+        y = y_meas;
+        xhat[3] = s->z[3] - (ZONES_E_F * y);
+    } else {
+        if (s->hold_count < ZONES_MAX_HOLD) {
+            s->hold_count = s->hold_count + 1u;
+        }
+        if (s->hold_count >= ZONES_MAX_HOLD) {
+            s->sensor_lost = 1;
+        }
+        xhat[3] = s->f_hat_prev;
+        zones_blocks(xhat, s->u_prev, w, c, cw);  /* c[i] = C_i x-hat_i(k) (+ c0_i) */
+        y = ZONES_F * xhat[3];
+        y = y + (s->mu_prev[0] * c[0]);
+        y = y + (s->mu_prev[1] * c[1]);
+        y = y + (s->mu_prev[2] * c[2]);
+    }
 
     /* 2. The regulated output, eqs. (47)-(49): y(k) - F f-hat(k) with compensation, y(k) without,
      * y(k) - F (f-hat(k) - b_s) while the detector reports a fault in gated mode. */
     correction = ZONES_ZERO;
     if (s->compensation == ZONES_COMPENSATION_GATED) {
-        y_tilde = y_meas - (ZONES_F * correction);
+        y_tilde = y - (ZONES_F * correction);
     } else if (s->compensation != ZONES_COMPENSATION_OFF) {
-        y_tilde = y_meas - (ZONES_F * xhat[3]);
+        y_tilde = y - (ZONES_F * xhat[3]);
     } else {
-        y_tilde = y_meas;
+        y_tilde = y;
     }
 
     /* 3. Integral errors e_i(k) = e_i(k-1) + T (y_c(k) - y~(k)), one per controller, eqs. (4), (48). */
-    delta_e = ZONES_T * (y_ref - y_tilde);
+    delta_e = ZONES_T * (yc - y_tilde);
     for (i = 0u; i < ZONES_NM; ++i) {
         e_new[i] = s->e_i[i] + delta_e;
     }
@@ -316,29 +465,47 @@ void zones_step(zones_state_t *s, zones_real_t y_meas, zones_real_t y_ref, zones
     }
     u_sel = out->u_i[active];  /* the applied law u(k) = u_active(k), eq. (52), before the limits */
     ke_sel = ZONES_KE[active];
-    /* Anti-windup by conditional integration: skip the increment when the applied law without it is
-     * already beyond a limit and the increment pushes it further. */
-    u_held = u_sel + (ke_sel * delta_e);
     windup = 0;
-    if (((u_held > ZONES_U_MAX) && (u_sel > u_held)) || ((u_held < ZONES_U_MIN) && (u_sel < u_held))) {
-        windup = 1;
-    }
-    if (windup != 0) {
+    if (manual != 0) {
+        /* Manual mode: u(k) is the applied u; every integrator is back-calculated so that its law
+         * gives it one sample ahead, with e_i(k) + T (y_c - y~(k)) at the last valid reference: the
+         * first automatic sample gives u_applied (bumpless return to automatic). */
+        u_unsat = u_man;
+        u = u_man;
         for (i = 0u; i < ZONES_NM; ++i) {
-            out->u_i[i] = out->u_i[i] + (ZONES_KE[i] * delta_e);
+            s->e_i[i] = (e_new[i] + ((out->u_i[i] - u) / ZONES_KE[i])) - delta_e;
         }
-        u_unsat = u_held;
     } else {
-        for (i = 0u; i < ZONES_NM; ++i) {
-            s->e_i[i] = e_new[i];
+        /* Anti-windup by conditional integration: skip the increment when the applied law without
+         * it is already beyond a limit and the increment pushes it further. A lost sensor holds the
+         * integrators until _reset(). */
+        const zones_real_t u_held = u_sel + (ke_sel * delta_e);
+
+        if (((u_held > ZONES_U_MAX) && (u_sel > u_held)) || ((u_held < ZONES_U_MIN) && (u_sel < u_held))) {
+            windup = 1;
         }
-        u_unsat = u_sel;
-    }
-    u = fmin(fmax(u_unsat, ZONES_U_MIN), ZONES_U_MAX);
-    /* Bumpless transfer (Hanus conditioning): every integrator is back-calculated so that its law
-     * gives the applied u(k); for the applied law, unsaturated, this leaves its integration as is. */
-    for (i = 0u; i < ZONES_NM; ++i) {
-        s->e_i[i] = s->e_i[i] + ((out->u_i[i] - u) / ZONES_KE[i]);
+        if (windup != 0) {
+            for (i = 0u; i < ZONES_NM; ++i) {
+                out->u_i[i] = out->u_i[i] + (ZONES_KE[i] * delta_e);
+            }
+            u_unsat = u_held;
+        } else {
+            if (s->sensor_lost == 0) {
+                for (i = 0u; i < ZONES_NM; ++i) {
+                    s->e_i[i] = e_new[i];
+                }
+            }
+            u_unsat = u_sel;
+        }
+        u = (s->sensor_lost != 0) ? ZONES_U_SAFE : fmin(fmax(u_unsat, ZONES_U_MIN), ZONES_U_MAX);
+        /* Bumpless transfer (Hanus conditioning): every integrator is back-calculated so that its
+         * law gives the applied u(k); for the applied law, unsaturated, this leaves its integration
+         * as is. */
+        if (s->sensor_lost == 0) {
+            for (i = 0u; i < ZONES_NM; ++i) {
+                s->e_i[i] = s->e_i[i] + ((out->u_i[i] - u) / ZONES_KE[i]);
+            }
+        }
     }
     s->e = s->e_i[active];
 
@@ -370,7 +537,7 @@ void zones_step(zones_state_t *s, zones_real_t y_meas, zones_real_t y_ref, zones
     y_now = y_now + (s->mu_prev[2] * c[2]);
     y_next = y_next + (mu_now[2] * cw[2]);
     w[3] = w[3] + (ZONES_E_F * y_next);
-    innovation = y_meas - y_now;
+    innovation = y - y_now;  /* 0 for a lost sample: y is then the same prediction */
     s->z[0] = w[0] + (ZONES_KBAR[0] * innovation);
     s->z[1] = w[1] + (ZONES_KBAR[1] * innovation);
     s->z[2] = w[2] + (ZONES_KBAR[2] * innovation);
@@ -387,12 +554,46 @@ void zones_step(zones_state_t *s, zones_real_t y_meas, zones_real_t y_ref, zones
     out->f_hat = xhat[3];
     out->active = active;
     out->status = 0u;
-    if ((u_unsat > ZONES_U_MAX) || (u_unsat < ZONES_U_MIN)) {
+    if ((manual == 0) && ((u_unsat > ZONES_U_MAX) || (u_unsat < ZONES_U_MIN))) {
         out->status = ZONES_STATUS_SATURATED;
     }
     /* the integrator is held by conditional integration, or back-calculated to the limit */
     if ((windup != 0) || (out->status != 0u)) {
         out->status = out->status | ZONES_STATUS_INTEGRATOR_HELD;
     }
+    if (s->sensor_lost != 0) {
+        out->status = out->status | ZONES_STATUS_SENSOR_LOST;
+    }
+    if (y_ok == 0) {
+        s->recover = ZONES_RECOVER;
+    } else if (s->recover > 0u) {
+        s->recover = s->recover - 1u;
+    } else {
+        /* re-converged: the counter stays at 0 */
+    }
+    if ((y_ok == 0) || (s->recover > 0u)) {
+        out->status = out->status | ZONES_STATUS_ESTIMATE_INVALID;
+    }
+    if ((y_ok == 0) || (second_ok == 0)) {
+        out->status = out->status | ZONES_STATUS_INPUT_INVALID;
+    }
     out->detected = s->detected;
+    out->reserved = 0;
+}
+
+/* One sample k of automatic operation (see zones.h): y_meas = y(k), y_ref = y_c(k) in output units;
+ * writes u(k) and the estimates of sample k to *out and advances *s to sample k+1. */
+void zones_step(zones_state_t *s, zones_real_t y_meas, zones_real_t y_ref, zones_out_t *out)
+{
+    zones_sample(s, y_meas, y_ref, 0, out);
+}
+
+/* One sample k of manual mode (see zones.h): u_applied = the u applied at sample k (input units).
+ * The outputs of the sample are not returned (the application knows its u); a latched
+ * SENSOR_LOST or STATE_INVALID shows in the status of the next zones_step(). */
+void zones_track(zones_state_t *s, zones_real_t y_meas, zones_real_t u_applied)
+{
+    zones_out_t out = { 0 };  /* the universal zero initializer */
+
+    zones_sample(s, y_meas, u_applied, 1, &out);
 }
