@@ -61,13 +61,14 @@ plots: $(STAMP)
 	$(PY) -m mmdesign simulate /tmp/mmdesign-zones-locked.yaml --scenario staircase --out /tmp/mmdesign-zones-locked.csv --plot docs/zones_locked.png
 
 ## campaign: the fault-scenario suite of both examples, off/always/gated on the nonlinear reactor
-## (docs/campaign.md, one plot per case), and the Monte Carlo studies of the reactor and the tank
+## (docs/campaign.md, one plot per case), the supervisor before and after (every shipped example's
+## scenarios with the locked-in supervisor it replaced), and the Monte Carlo studies of the reactor and the tank
 ## over their declared uncertainty (docs/campaign/*_mc/, appended to docs/campaign.md)
 MC_RUNS ?= 500
 campaign: $(STAMP)
 	$(PY) -m mmdesign campaign specs/reactor_identified.yaml --runs $(MC_RUNS) --seed 1 --workers 2 --quiet --out docs/campaign/reactor_identified_mc
 	$(PY) -m mmdesign campaign specs/tank.yaml --runs $(MC_RUNS) --seed 1 --workers 2 --quiet --out docs/campaign/tank_mc
-	$(PY) -m mmdesign campaign specs/numerical.yaml specs/reactor.yaml specs/reactor_identified.yaml --out docs/campaign.md --plots docs/campaign --studies docs/campaign/reactor_identified_mc docs/campaign/tank_mc
+	$(PY) -m mmdesign campaign specs/numerical.yaml specs/reactor.yaml specs/reactor_identified.yaml --out docs/campaign.md --plots docs/campaign --locked-in specs/numerical.yaml specs/reactor.yaml specs/reactor_identified.yaml specs/zones.yaml specs/tank.yaml --before docs/campaign/before --studies docs/campaign/reactor_identified_mc docs/campaign/tank_mc
 
 ## firmware: cross-compile every generated controller for Cortex-M4F; size, stack, PIL report
 firmware: $(STAMP)

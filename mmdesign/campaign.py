@@ -19,6 +19,7 @@ import numpy as np
 from . import progress
 from .design import Design
 from .reference import Trajectory, simulate
+from .switching import of_run
 from .spec import FaultSignal, Scenario, Spec
 
 
@@ -35,6 +36,7 @@ class CaseResult:
     peak_nominal: float
     f_hat_rms: float  # RMS of f_hat - f with compensation
     switches: int  # changes of the active controller with compensation
+    dominant_share: float  # share of the settled samples on the dominant model's controller, with compensation
 
 
 def campaign_cases(d: Design) -> list[tuple[Scenario, str]]:
@@ -79,6 +81,10 @@ def _rms(x: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.square(x)))) if len(x) else 0.0
 
 
+def _share(x: float) -> str:
+    return "-" if np.isnan(x) else f"{100 * x:.0f}%"
+
+
 def run_case(d: Design, scenario: Scenario, description: str) -> tuple[CaseResult, Trajectory, Trajectory]:
     """One case: with compensation (in the spec's mode, as the generated _init starts; 'always' for a
     spec whose mode is 'off') and without, and the fault-free runs of both."""
@@ -93,7 +99,8 @@ def run_case(d: Design, scenario: Scenario, description: str) -> tuple[CaseResul
         _rms(ftc.y_true[after] - ftc.y_ref[after]), _rms(nom.y_true[after] - nom.y_ref[after]),
         float(np.max(np.abs(ftc.y_true[after] - ftc0.y_true[after]))),
         float(np.max(np.abs(nom.y_true[after] - nom0.y_true[after]))),
-        _rms(ftc.f_hat[after] - ftc.f[after]), int(np.count_nonzero(np.diff(ftc.active))))
+        _rms(ftc.f_hat[after] - ftc.f[after]), int(np.count_nonzero(np.diff(ftc.active))),
+        of_run(d, ftc).dominant_share)
     return res, ftc, nom
 
 
@@ -125,15 +132,18 @@ def report_markdown(results: list[CaseResult], plot_prefix: str | None = None) -
              "Figures are taken from the fault's start to the end of the run. *Tracking RMS*: of",
              "y_true - y_ref. *Peak deviation*: max |y_true - y_true of the same run without the fault|,",
              "i.e. what the fault itself does to the loop. *f-hat RMS*: of f-hat - f, with compensation.",
-             "*Switches*: changes of the active controller, with compensation.", ""]
+             "*Switches*: changes of the active controller, with compensation, over the whole run. *On dominant*:",
+             "share of the settled samples (at least `detector.settle` after every reference change) on which",
+             "the applied controller is the dominant model's (argmax mu(u(k-1))), with compensation.", ""]
     for spec in dict.fromkeys(r.spec for r in results):
         lines += [f"## {spec}", "",
                   "| case | what | tracking RMS, FTC | tracking RMS, no FTC | peak deviation, FTC | "
-                  "peak deviation, no FTC | f-hat RMS | switches |",
-                  "|---|---|---|---|---|---|---|---|"]
+                  "peak deviation, no FTC | f-hat RMS | switches | on dominant |",
+                  "|---|---|---|---|---|---|---|---|---|"]
         for r in (r for r in results if r.spec == spec):
             lines.append(f"| {r.case} | {r.description} | {r.rms_ftc:.3g} | {r.rms_nominal:.3g} | "
-                         f"{r.peak_ftc:.3g} | {r.peak_nominal:.3g} | {r.f_hat_rms:.3g} | {r.switches} |")
+                         f"{r.peak_ftc:.3g} | {r.peak_nominal:.3g} | {r.f_hat_rms:.3g} | {r.switches} | "
+                         f"{_share(r.dominant_share)} |")
         lines.append("")
         if plot_prefix is not None:
             for r in (r for r in results if r.spec == spec):
@@ -175,6 +185,8 @@ class PlantCaseResult:
     delay: int | None  # worst detection delay in samples over the seeds (None: not detected on some seed)
     false_alarms: int  # detections before the fault, or any in a case without a sensor fault
     f_hat_rms: float  # RMS of f_hat - f from the fault start on
+    switches: float  # changes of the applied controller over the run (mean over seeds)
+    dominant_share: float  # share of the settled samples on the dominant model's controller (mean over seeds)
 
 
 def run_plant_campaign(d: Design, plant, plot_dir: Path | None = None,
@@ -211,8 +223,11 @@ def run_plant_campaign(d: Design, plant, plot_dir: Path | None = None,
                 else:
                     alarms += len(onsets)
             delay = None if (not delays or None in delays) else max(delays)
+            sw = [of_run(d, t) for t in trs]
             out.append(PlantCaseResult(base.name, base.description, mode, sensor, rms, rms_fault, delay, alarms,
-                                       float(np.mean([_rms((t.f_hat - t.f)[k0:]) for t in trs]))))
+                                       float(np.mean([_rms((t.f_hat - t.f)[k0:]) for t in trs])),
+                                       float(np.mean([s.switches for s in sw])),
+                                       float(np.mean([s.dominant_share for s in sw]))))
         if plot_dir is not None:
             plot_dir.mkdir(parents=True, exist_ok=True)
             plot_modes({m: runs[m][0] for m in MODE_NAMES}, plot_dir / f"{d.spec.name}_{base.name}.png",
@@ -232,14 +247,18 @@ def plant_report_markdown(results: list[PlantCaseResult], spec: Spec, plot_prefi
              f"delay (the worst seed, in samples of {T:g} {tu}) and the alarms (summed). *RMS <phase>*: of "
              f"y_true - y_ref over the phase, in {y}. *RMS after*: from the fault's (or the disturbance's) start "
              f"to the end of its phase. *False alarms*: detections before the fault, or any detection "
-             f"in a case without a sensor fault. *f-hat error*: RMS of f-hat - f from the fault start on, in {y}.",
+             f"in a case without a sensor fault. *f-hat error*: RMS of f-hat - f from the fault start on, in {y}. "
+             f"*Switches*: changes of the applied controller over the run; *on dominant*: share of the settled "
+             f"samples (at least `detector.settle` after every reference change) on which the applied controller "
+             f"is the dominant model's (argmax mu(u(k-1))); both means over the seeds.",
              "", "| case | what | mode | " + " | ".join(f"RMS {n}" for n in names)
-             + " | RMS after | detection delay | false alarms | f-hat error |",
-             "|---|---|---|" + "---|" * len(names) + "---|---|---|---|"]
+             + " | RMS after | detection delay | false alarms | f-hat error | switches | on dominant |",
+             "|---|---|---|" + "---|" * len(names) + "---|---|---|---|---|---|"]
     for r in results:
         delay = "-" if not r.sensor_fault else ("not detected" if r.delay is None else str(r.delay))
         lines.append(f"| {r.case} | {r.description} | {r.mode} | " + " | ".join(f"{r.rms[n]:.3f}" for n in names)
-                     + f" | {'-' if np.isnan(r.rms_fault) else f'{r.rms_fault:.3f}'} | {delay} | {r.false_alarms} | {r.f_hat_rms:.3f} |")
+                     + f" | {'-' if np.isnan(r.rms_fault) else f'{r.rms_fault:.3f}'} | {delay} | {r.false_alarms} | {r.f_hat_rms:.3f} | "
+                     f"{r.switches:.3g} | {_share(r.dominant_share)} |")
     lines.append("")
     better = [(a, g) for a in results for g in results
               if a.case == g.case and a.mode == "always" and g.mode == "gated"]

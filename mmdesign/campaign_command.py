@@ -84,7 +84,8 @@ def run(args: Any, load_plant_spec, make_design=None) -> int:
     camp = getattr(spec, "campaign", None)
     settle = camp.settle if camp is not None and camp.settle is not None else spec.detector.settle
     job = Job(sources, scenarios, modes, int(args.seed), spec.sampling_time, 1, settle, plant_spec,
-              tuple(plant_spec.x0) if plant_spec is not None else None, tuple(spec.partial_models))
+              tuple(plant_spec.x0) if plant_spec is not None else None, tuple(spec.partial_models),
+              tuple(float(c) for c in d.mm.centers), float(spec.controller.u_initial))
     span = max(1.0, max(abs(v) for sc in scenarios for _, v in sc.reference))
     tol = args.rk_tolerance * span
     substeps, err = check_substeps(job, tol)

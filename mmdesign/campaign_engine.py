@@ -22,7 +22,9 @@ Per-run figures (the columns of ``results.csv``), y the true output, y_c the ref
 - ``false_alarm``: detection onsets before the fault's start (every onset, without a sensor fault);
 - ``f_hat_rms``: RMS of f-hat - f from the fault's start (over the run without a fault);
 - ``switches``: changes of the applied controller; ``saturated_share``: share of samples with the
-  input clipped to [u_min, u_max].
+  input clipped to [u_min, u_max];
+- ``dominant_share``: share of the settled samples on which the applied controller is the dominant
+  model's, argmax mu(u(k-1)) (:func:`mmdesign.switching.dominant`; NaN without settled samples).
 
 A run whose plant state diverges has NaN figures from ``rms`` to ``peak``.
 """
@@ -39,9 +41,10 @@ from .campaign_loop import COLUMNS, LoopSources, load
 from .model import initial_plant_state
 from .reference import MODES, STATUS_SATURATED
 from .spec import FaultSignal, Scenario
+from .switching import dominant_share
 
 METRICS = ("rms", "rms_settled", "peak", "detected", "detection_delay", "false_alarm", "f_hat_rms", "switches",
-           "saturated_share")
+           "saturated_share", "dominant_share")  # results.csv's figures: extended at the end, never reordered
 INTEGER_METRICS = {"detected", "false_alarm", "switches"}
 MODE_NAMES = tuple(MODES)  # off, always, gated
 MAX_SUBSTEPS = 256
@@ -62,6 +65,8 @@ class Job:
     plant: Any  # the NonlinearPlantSpec drawn from, or None for the multimodel
     x0: tuple[float, ...] | None  # the plant's initial state (None: from each scenario's x0)
     models: tuple = ()  # the partial models, for the multimodel plant's x(0) (their initial_state)
+    centers: tuple[float, ...] = ()  # the activation centers (eq. (3)), for dominant_share (none: NaN)
+    u_initial: float = 0.0  # u(-1), the decision variable of the first sample
 
     @property
     def parameters(self) -> tuple[str, ...]:
@@ -121,8 +126,10 @@ def _rms(x: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.square(x)))) if len(x) else math.nan
 
 
-def metrics(rows: np.ndarray, status: int, sc: Scenario, settled: np.ndarray) -> dict[str, float]:
-    """The figures of one run from its recorded signals (see the module docstring)."""
+def metrics(rows: np.ndarray, status: int, sc: Scenario, settled: np.ndarray, centers: Sequence[float] = (),
+            u_initial: float = 0.0) -> dict[str, float]:
+    """The figures of one run from its recorded signals (see the module docstring); ``centers`` and
+    ``u_initial`` name the dominant model of each sample (without centers, dominant_share is NaN)."""
     y_ref, y = rows[:, _COL["y_ref"]], rows[:, _COL["y_true"]]
     detected = rows[:, _COL["detected"]] > 0.5
     onsets = np.nonzero(detected & ~np.concatenate([[False], detected[:-1]]))[0]
@@ -144,7 +151,15 @@ def metrics(rows: np.ndarray, status: int, sc: Scenario, settled: np.ndarray) ->
             "false_alarm": int(np.sum(onsets < k0)) if sensor else int(len(onsets)),
             "f_hat_rms": _rms(fe) if np.all(np.isfinite(fe)) else math.nan,
             "switches": int(np.count_nonzero(np.diff(active))),
-            "saturated_share": float(np.mean(sat))}
+            "saturated_share": float(np.mean(sat)),
+            "dominant_share": _dominant_share(rows, settled, centers, u_initial)}
+
+
+def _dominant_share(rows: np.ndarray, settled: np.ndarray, centers: Sequence[float], u_initial: float) -> float:
+    u = rows[:, _COL["u"]]
+    if not len(centers) or not np.all(np.isfinite(u)):
+        return math.nan
+    return dominant_share(rows[:, _COL["active"]], u, u_initial, np.asarray(centers, dtype=float), settled)
 
 
 def run_one(job: Job, dr: Draw, si: int, mode: str) -> tuple[np.ndarray, int]:
@@ -165,7 +180,7 @@ def run_chunk(job: Job, first: int, stop: int) -> list[tuple]:
         for si, sc in enumerate(job.scenarios):
             for mode in job.modes:
                 rows, status = run_one(job, dr, si, mode)
-                m = metrics(rows, status, sc, masks[si])
+                m = metrics(rows, status, sc, masks[si], job.centers, job.u_initial)
                 out.append((run, sc.name, mode, dr.noise_seed, *(dr.values[k] for k in job.parameters),
                             *(m[k] for k in METRICS)))
     return out

@@ -27,6 +27,7 @@ FIGURES = {
     "f_hat_rms": ("RMS of f-hat - f", True),
     "switches": ("controller switches", False),
     "saturated_share": ("share of samples saturated", False),
+    "dominant_share": ("share of settled samples on the dominant model", False),
 }
 
 

@@ -22,9 +22,10 @@ from dataclasses import dataclass
 from typing import Any, Protocol
 
 METRICS = ("rms", "rms_settled", "peak", "detected", "detection_delay", "false_alarm", "f_hat_rms", "switches",
-           "saturated_share")
-# figures that a tolerance bounds from above (detected is what the others judge)
-TOLERABLE = tuple(m for m in METRICS if m != "detected")
+           "saturated_share", "dominant_share")
+# figures that a tolerance bounds from above (detected is what the others judge; a share on the
+# dominant model is better the larger it is)
+TOLERABLE = tuple(m for m in METRICS if m not in ("detected", "dominant_share"))
 MAX_PHASES = 50
 
 

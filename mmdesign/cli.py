@@ -85,8 +85,34 @@ def cmd_design(args: argparse.Namespace) -> int:
     with atomic_file(target) as tmp:
         tmp.write_text(design_json(d))
     print(summary(d))
+    if spec.scenarios:
+        from .reference import simulate
+
+        _print_applied(d, {sc.name: simulate(d, sc, ftc=spec.compensation).active for sc in spec.scenarios},
+                       spec.compensation, args.spec)
     print(f"wrote {target}")
     return 0
+
+
+def _print_applied(d, actives: dict, mode: str, spec_path: str, shown: tuple[str, ...] | None = None) -> None:
+    """Each controller's share of the applied samples (of the runs ``shown``, default all) on stdout,
+    and on stderr one warning line per controller applied in none of ``actives``' runs."""
+    from .switching import applied
+
+    every = applied(d.mm.Nm, actives)
+    this = applied(d.mm.Nm, {k: actives[k] for k in (shown or tuple(actives))})
+    sup = d.spec.supervisor
+    unit = f" {d.spec.units.u}" if d.spec.units.is_given("u") else ""
+    runs = this.runs[0] if len(this.runs) == 1 else f"{len(this.runs)} scenarios"
+    shares = ", ".join(f"{i} {100 * s:.1f}%" for i, s in enumerate(this.shares))
+    print(f"applied controller ({sup.criterion} rule, transfer {sup.transfer}, compensation {mode}), share of the "
+          f"{this.samples} samples of {runs}: {shares}; {this.switches} switch{'es' if this.switches != 1 else ''}")
+    for i in every.never:
+        label = d.spec.partial_models[i].label(i)
+        print(f"warning: controller {i} ({label}) is never applied in any scenario of {spec_path} "
+              f"({', '.join(every.runs)}; compensation {mode}): the operating point never reaches its zone "
+              f"(center {d.mm.centers[i]:g}{unit}) or the {sup.criterion} rule never "
+              "selects it", file=sys.stderr)
 
 
 def _scenario(spec, name: str | None):
@@ -127,6 +153,10 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     size = f", {size_text(Path(args.out).stat().st_size)}" if scenario.steps > CSV_ROWS_LARGE else ""
     print(f"wrote {args.out} ({scenario.steps} samples{size}, backend {args.backend}, compensation {mode}"
           + (" (the spec's)" if mode == spec.compensation else "") + ")")
+    actives = {scenario.name: main.active}
+    if len(set(main.active.tolist())) < d.mm.Nm:  # warn only about a controller no scenario applies
+        actives.update({sc.name: run(sc, mode).active for sc in spec.scenarios if sc.name != scenario.name})
+    _print_applied(d, actives, mode, args.spec, shown=(scenario.name,))
     if args.plot:
         other_mode = "off" if mode != "off" else ("always" if spec.compensation == "off" else spec.compensation)
         other = run(scenario, other_mode)
@@ -260,6 +290,13 @@ def cmd_campaign(args: argparse.Namespace) -> int:
         check_output_dir(args.out, "--out")
         return run(args, _plant_spec_of, lambda spec: _design(spec, args, 0))
     check_output_file(args.out, "--out")  # the scenario report: a file
+    locked = [(path, _spec(path)) for path in (getattr(args, "locked_in", None) or ())]  # refused before any run
+    before_dir = Path(args.before) if getattr(args, "before", None) else None
+    if before_dir is not None and not (locked and before_dir.is_dir()):
+        raise UsageError(f"--before {before_dir}: " + ("is not a folder, expected a folder of specs as shipped before"
+                                                         if locked else "goes with --locked-in SPEC ..."))
+    before = {s.name: (p, _spec(str(p))) for _, s in locked
+              for p in ([before_dir / f"{s.name}.yaml"] if before_dir is not None else []) if p.is_file()}
     missing = [f for f in (args.studies or ()) if not (Path(f) / "summary.md").is_file()]
     if missing:
         raise UsageError(f"--studies: {missing[0]} has no summary.md, expected a folder written by "
@@ -292,9 +329,26 @@ def cmd_campaign(args: argparse.Namespace) -> int:
         for r in rows:
             delay = "-" if r.delay is None else r.delay
             print(f"{spec.name:>12} {r.case:<14} {r.mode:<7} RMS " + " ".join(f"{v:.3f}" for v in r.rms.values())
-                  + f"  after {r.rms_fault:.3f}  delay {delay}  false alarms {r.false_alarms}")
+                  + f"  after {r.rms_fault:.3f}  delay {delay}  false alarms {r.false_alarms}  switches {r.switches:.3g}  "
+                  f"on dominant {100 * r.dominant_share:.0f}%")
     text = report_markdown(results, prefix) if results else "# Fault-scenario campaign\n"
     text = "\n".join([text] + parts)
+    if locked:
+        from .campaign_baseline import compare, locked_in, markdown, supervisor_text
+
+        rows, sups = [], {}
+        for path, spec in locked:
+            old = before.get(spec.name)
+            rows += compare(spec, _plant_of(path, spec, path) if spec.plant is not None else None,
+                            old[1] if old else None)
+            sups[spec.name] = (f"After: `{path}`, supervisor `{supervisor_text(spec)}`. Before: "
+                               + (f"`{old[0].as_posix()}`, supervisor `{supervisor_text(old[1])}`." if old
+                                  else f"the same spec with supervisor `{supervisor_text(locked_in(spec))}`."))
+        text = text.rstrip("\n") + "\n\n" + markdown(rows, sups)
+        for r in rows:
+            if r.worse():
+                print(f"{r.spec:>12} {r.scenario:<16} {r.plant:<10} {r.mode:<7} worse than locked-in: "
+                      + ", ".join(r.worse()))
     if args.studies:
         from .campaign_report import studies_markdown
 
@@ -304,7 +358,8 @@ def cmd_campaign(args: argparse.Namespace) -> int:
     worse = [r for r in results if r.rms_ftc > r.rms_nominal]
     for r in results:
         print(f"{r.spec:>12} {r.case:<26} RMS ftc {r.rms_ftc:.3g}  no ftc {r.rms_nominal:.3g}  "
-              f"peak {r.peak_ftc:.3g} / {r.peak_nominal:.3g}  f-hat RMS {r.f_hat_rms:.3g}  switches {r.switches}")
+              f"peak {r.peak_ftc:.3g} / {r.peak_nominal:.3g}  f-hat RMS {r.f_hat_rms:.3g}  switches {r.switches}  "
+              f"on dominant {100 * r.dominant_share:.0f}%")
     print(f"wrote {out}" + (f"; compensation worse in {len(worse)} case(s)" if worse else ""))
     return 0
 
@@ -557,6 +612,12 @@ def build_parser() -> argparse.ArgumentParser:
                         "(default 1e-6)")
     c.add_argument("--studies", nargs="+", metavar="DIR", help="with --out FILE.md: append the Monte Carlo studies "
                                                                "of these folders (their summary.md)")
+    _path(c, "--locked-in", kind="input", nargs="+", metavar="SPEC", dest="locked_in",
+                   help="with --out FILE.md: add the table 'Supervisor: before and after', every scenario of these "
+                        "specs with their supervisor and with the locked-in one it replaced (on their plant: too)")
+    c.add_argument("--before", metavar="DIR",
+          help="with --locked-in: DIR/<name>.yaml is spec <name> as shipped before (its models, controller and "
+               "supervisor), run on today's scenarios; default: the spec with the locked-in supervisor")
     c.set_defaults(func=cmd_campaign)
     c = verb("verify", help="C against the Python reference on every scenario (exit 4 on mismatch)")
     c.add_argument("spec")

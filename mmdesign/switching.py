@@ -21,8 +21,9 @@ def uses_cost(criterion: str) -> bool:
     return criterion in ("prediction", "fictitious_reference")
 
 
-def dominant(u: np.ndarray, u_initial: float, centers: np.ndarray, sigma: float) -> np.ndarray:
-    """argmax mu(u(k-1)) at every sample k: the partial model that dominates y(k), eqs. (3), (7)."""
+def dominant(u: np.ndarray, u_initial: float, centers: np.ndarray) -> np.ndarray:
+    """argmax mu(u(k-1)) at every sample k: the partial model that dominates y(k), eqs. (3), (7). With
+    one sigma for every model, the largest activation is the one of the nearest center."""
     u_prev = np.concatenate([[u_initial], np.asarray(u, dtype=float)[:-1]])
     return np.argmin(np.abs(u_prev[:, None] - np.asarray(centers)[None, :]), axis=1)
 
@@ -52,20 +53,55 @@ class Switching:
 
 
 def switching(active: np.ndarray, u: np.ndarray, u_i: np.ndarray, y_ref: np.ndarray, *, Nm: int,
-              u_initial: float, centers: np.ndarray, sigma: float, settle: int) -> Switching:
+              u_initial: float, centers: np.ndarray, settle: int) -> Switching:
     """The :class:`Switching` figures of a run (``u_i``: the local laws, one column per controller)."""
     active = np.asarray(active, dtype=int)
-    steps = len(active)
-    shares = tuple(float(np.count_nonzero(active == i)) / max(steps, 1) for i in range(Nm))
     sw = np.nonzero(np.diff(active))[0] + 1
     bumps = [abs(u_i[k, active[k]] - u_i[k, active[k - 1]]) for k in sw]
-    mask = settled_mask(y_ref, settle)
-    dom = dominant(u, u_initial, centers, sigma)
-    share = float(np.mean(active[mask] == dom[mask])) if mask.any() else float("nan")
-    return Switching(shares, int(len(sw)), share, float(max(bumps, default=0.0)))
+    share = dominant_share(active, u, u_initial, centers, settled_mask(y_ref, settle))
+    return Switching(applied(Nm, {"run": active}).shares, int(len(sw)), share, float(max(bumps, default=0.0)))
+
+
+def dominant_share(active: np.ndarray, u: np.ndarray, u_initial: float, centers: np.ndarray,
+                   mask: np.ndarray) -> float:
+    """Share of the samples in ``mask`` on which the applied controller is the dominant model's
+    (:func:`dominant`); NaN when ``mask`` is empty."""
+    if not np.any(mask):
+        return float("nan")
+    dom = dominant(u, u_initial, centers)
+    return float(np.mean(np.asarray(active)[mask] == dom[mask]))
 
 
 def of_run(d, tr) -> Switching:
     """:func:`switching` of a design ``d`` and a :class:`mmdesign.reference.Trajectory` ``tr``."""
     return switching(tr.active, tr.u, tr.u_i, tr.y_ref, Nm=d.mm.Nm, u_initial=d.spec.controller.u_initial,
-                     centers=d.mm.centers, sigma=d.mm.sigma, settle=d.spec.detector.settle)
+                     centers=d.mm.centers, settle=d.spec.detector.settle)
+
+
+@dataclass(frozen=True)
+class Applied:
+    """How often each controller was applied over a set of runs (``mmdesign design`` and ``simulate``)."""
+
+    runs: tuple[str, ...]  # the runs counted (scenario names)
+    counts: tuple[int, ...]  # samples on which controller i was applied, over all runs
+    switches: int  # changes of the applied controller, summed over the runs
+
+    @property
+    def samples(self) -> int:
+        return sum(self.counts)
+
+    @property
+    def shares(self) -> tuple[float, ...]:
+        return tuple(c / max(self.samples, 1) for c in self.counts)
+
+    @property
+    def never(self) -> tuple[int, ...]:
+        """The controllers applied on no sample of any run."""
+        return tuple(i for i, c in enumerate(self.counts) if c == 0)
+
+
+def applied(Nm: int, actives: dict[str, np.ndarray]) -> Applied:
+    """:class:`Applied` of the ``active`` sequences of some runs (run name -> active index per sample)."""
+    seqs = [np.asarray(a, dtype=int) for a in actives.values()]
+    counts = tuple(sum(int(np.count_nonzero(a == i)) for a in seqs) for i in range(Nm))
+    return Applied(tuple(actives), counts, sum(int(np.count_nonzero(np.diff(a))) for a in seqs))

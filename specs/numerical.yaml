@@ -21,8 +21,10 @@ activation:
 fault: {F: 1.0}
 observer: {decay_rate: max}   # certified bound (1 - rho^2)/2 = 0.148 (rho = 0.8388)
 controller:
-  # one weight per augmented model [x_i; e_i]: states and integral state
-  Q: [{state: 1.0, integral: 0.05}, {state: 1.0, integral: 0.05}]
+  # one weight per augmented model [x_i; e_i]: states and integral state. Controller 0's integral
+  # weight is twice controller 1's: its zone's loop is then as fast as controller 1's, which the
+  # locked-in supervisor applied everywhere (docs/campaign.md, "Supervisor: before and after")
+  Q: [{state: 1.0, integral: 0.1}, {state: 1.0, integral: 0.05}]
   R: 1.0
   u_min: 0.0
   u_max: 1.0               # the paper's input range u in [0, 1]

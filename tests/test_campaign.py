@@ -48,7 +48,10 @@ def test_committed_campaign_report_is_current(results, plant_campaign, gated_rea
     plant_part = plant_report_markdown(list(plant_campaign.values()), gated_reactor[0].spec, "campaign")
     from mmdesign.campaign_report import STUDIES_HEADING
 
+    from mmdesign.campaign_baseline import BEFORE_AFTER_HEADING
+
     committed = (ROOT / "docs" / "campaign.md").read_text()
-    scenario_part = committed.split("\n" + STUDIES_HEADING)[0]  # the Monte Carlo studies follow
+    # the supervisor's before/after table and the Monte Carlo studies follow
+    scenario_part = committed.split("\n" + STUDIES_HEADING)[0].split("\n" + BEFORE_AFTER_HEADING)[0]
     assert scenario_part.rstrip("\n") + "\n" == \
         "\n".join([report_markdown(flat, "campaign"), plant_part]).rstrip("\n") + "\n"

@@ -24,7 +24,7 @@ from .conftest import SPECS, run_cli
 
 COLUMNS_FIXED = ["run", "scenario", "mode", "seed"]
 FIGURES = ["rms", "rms_settled", "peak", "detected", "detection_delay", "false_alarm", "f_hat_rms", "switches",
-           "saturated_share"]
+           "saturated_share", "dominant_share"]
 
 
 @pytest.fixture(scope="module")
@@ -129,6 +129,13 @@ def test_figures_of_a_known_run():
     assert m["rms"] == pytest.approx(0.5) and m["rms_settled"] == pytest.approx(0.5) and m["peak"] == 0.5
     assert m["detected"] == 1 and m["detection_delay"] == 5 and m["false_alarm"] == 1
     assert m["f_hat_rms"] == 0 and m["switches"] == 4 and m["saturated_share"] == pytest.approx(2 / steps)
+    assert math.isnan(m["dominant_share"])  # no activation centers given
+    rows[:, c["u"]] = 1.0  # u(k-1) = u_initial = 1 for every k: model 0 (center 0) dominates throughout
+    m = metrics(rows, 0, sc, mask, centers=(0.0, 5.0), u_initial=1.0)
+    assert m["dominant_share"] == pytest.approx(1 - 1 / 30)  # of the 30 settled samples, k = 30 is on 1
+    rows[12:, c["u"]] = 4.0  # from k = 13 on, model 1 dominates; controller 1 is applied at k = 30 only
+    m = metrics(rows, 0, sc, mask, centers=(0.0, 5.0), u_initial=1.0)
+    assert m["dominant_share"] == pytest.approx(6 / 30)  # k = 5..9 (on 0, dominant 0) and k = 30 (on 1)
     clean = dataclasses.replace(sc, fault=None)
     m = metrics(rows, 0, clean, mask)
     assert math.isnan(m["detection_delay"]) and m["false_alarm"] == 3
@@ -161,6 +168,8 @@ def test_campaign_command_writes_results_summary_and_figures(cli_campaign, react
         table = list(csv.reader(fh))
     assert table[0] == COLUMNS_FIXED + ["hA_i0", "A_o", "Qr_ref"] + FIGURES
     assert len(table) == 1 + 4 * 5 * 2
+    shares = [float(r[table[0].index("dominant_share")]) for r in table[1:]]
+    assert all(0.0 <= v <= 1.0 for v in shares) and max(shares) > 0.5  # every run has settled samples
     assert [r[:3] for r in table[1:4]] == [["0", "no_fault", "off"], ["0", "no_fault", "gated"],
                                            ["0", "sensor_step", "off"]]
     summary = (out / "summary.md").read_text()

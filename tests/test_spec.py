@@ -144,7 +144,7 @@ def test_numerical_values():
     assert spec.activation.centers == (0.25, 0.75) and spec.activation.sigma == 0.4
     assert spec.F == 1.0
     assert spec.observer.decay_rate is None  # 'max'
-    np.testing.assert_array_equal(spec.controller.Q[0], np.diag([1.0, 1.0, 0.05]))
+    np.testing.assert_array_equal(spec.controller.Q[0], np.diag([1.0, 1.0, 0.1]))  # twice controller 1's integral weight
     np.testing.assert_array_equal(spec.controller.Q[1], np.diag([1.0, 1.0, 1.0, 0.05]))
     assert (spec.controller.R, spec.controller.u_min, spec.controller.u_max) == (1.0, 0.0, 1.0)
     sc = spec.scenario("step_fault")
@@ -163,8 +163,8 @@ def test_reactor_values():
     assert spec.sampling_time == 120.0
     assert spec.activation.centers == (40.0, 125.0, 210.0)
     assert spec.observer.decay_rate == 0.009
-    for q in spec.controller.Q[:2]:
-        np.testing.assert_array_equal(q, np.diag([0.01, 0.01, 1e-6]))
+    np.testing.assert_array_equal(spec.controller.Q[0], np.diag([0.01, 0.01, 1e-6]))
+    np.testing.assert_array_equal(spec.controller.Q[1], np.diag([0.01, 0.01, 2.5e-6]))  # the hold zone's, faster
     np.testing.assert_array_equal(spec.controller.Q[2], np.diag([0.01, 1e-6]))
     assert spec.scenario("noisy_mismatch").x0[2].tolist() == [2.0]
 

@@ -305,3 +305,92 @@ def test_a_reference_replaced_without_its_ramps_is_piecewise_constant(specs):
     steps = dataclasses.replace(sc, reference=tuple((k, float(k % 7)) for k in range(20)))
     y = steps.reference_signal()
     assert np.all(np.isfinite(y)) and y[5] == 5.0 and y[19] == 5.0 and np.all(y[20:] == 5.0)
+
+
+# --------------------------------------------------------------------------- design / simulate print the shares
+
+def _shares(stdout: str) -> list[float]:
+    import re
+
+    line = next(x for x in stdout.splitlines() if x.startswith("applied controller"))
+    return [float(v) / 100 for v in re.findall(r"\b\d+ (\d+\.\d)%", line)]
+
+
+def test_design_prints_the_shares_and_warns_about_a_controller_never_applied(designs, tmp_path, capsys):
+    """The reactor's scenarios never reach the zone of controller 2 (center 210 W): design says so on
+    stderr, in one line naming it; the shares on stdout are those of the runs."""
+    from mmdesign.cli import main
+
+    assert main(["design", str(SPECS / "reactor.yaml"), "--out", str(tmp_path / "d")]) == 0
+    out, err = capsys.readouterr()
+    d = designs["reactor"]
+    runs = [of_run(d, simulate(d, sc, d.spec.compensation)) for sc in d.spec.scenarios]
+    expected = [np.mean([r.shares[i] for r in runs]) for i in range(d.mm.Nm)]  # the scenarios are equally long
+    assert _shares(out) == pytest.approx(expected, abs=1e-3)
+    never = [i for i, s in enumerate(expected) if s == 0.0]
+    lines = err.strip().splitlines()
+    assert never and len(lines) == len(never)
+    for i, line in zip(never, lines):
+        assert line.startswith(f"warning: controller {i} (partial model {i})") and "never applied" in line
+        assert "step_fault, noisy_mismatch" in line
+
+
+def test_design_of_a_spec_whose_controllers_are_all_applied_prints_shares_only(tmp_path, capsys):
+    from mmdesign.cli import main
+
+    assert main(["design", str(SPECS / "numerical.yaml"), "--out", str(tmp_path / "d")]) == 0
+    out, err = capsys.readouterr()
+    shares = _shares(out)
+    assert len(shares) == 2 and min(shares) > 0.0 and sum(shares) == pytest.approx(1.0, abs=2e-3)
+    assert err == ""
+
+
+def test_simulate_warns_only_about_a_controller_that_no_scenario_applies(zones, tmp_path, capsys):
+    """A scenario that stays in zone 0 prints 0% for controllers 1 and 2 but no warning: the staircase
+    applies them. The reactor's controller 2 is applied in no scenario: simulate warns."""
+    from mmdesign.cli import main
+
+    low = zones.spec.scenario("staircase").reference[0][1]
+    text = (SPECS / "zones.yaml").read_text() + f"  - {{name: low, steps: 300, reference: [[0, {low}]]}}\n"
+    spec = tmp_path / "zones.yaml"
+    spec.write_text(text)
+    assert main(["simulate", str(spec), "--scenario", "low", "--out", str(tmp_path / "low.csv")]) == 0
+    out, err = capsys.readouterr()
+    assert _shares(out)[1:] == [0.0, 0.0] and "of low:" in out and err == ""
+    assert main(["simulate", str(SPECS / "reactor.yaml"), "--out", str(tmp_path / "r.csv")]) == 0
+    out, err = capsys.readouterr()
+    (line,) = err.strip().splitlines()
+    assert line.startswith("warning: controller 2 ") and "never applied in any scenario" in line
+
+
+# --------------------------------------------------------------------------- reactor_identified, its plant, perturbed
+
+def _assert_follows(d, tr, name):
+    span = d.spec.controller.u_max - d.spec.controller.u_min
+    sw = of_run(d, tr)
+    assert sw.switches >= 2 and sw.dominant_share >= DOMINANT and sw.max_bump <= BUMP * span, (name, sw)
+
+
+@pytest.mark.slow
+def test_identified_reactor_follows_the_zones_on_the_multimodel_and_on_its_plant(gated_reactor):
+    d, plant = gated_reactor
+    assert d.spec.supervisor.criterion == "activation" and d.spec.supervisor.transfer == "bumpless"
+    for sc in (s for s in d.spec.scenarios if s.noise_std == 0.0):
+        _assert_follows(d, simulate(d, sc, d.spec.compensation), sc.name)
+        _assert_follows(d, simulate(d, sc, d.spec.compensation, plant=plant), f"{sc.name} on the plant")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scale", [0.9, 1.1])
+def test_identified_reactor_follows_the_zones_on_a_perturbed_plant(gated_reactor, scale):
+    """Every uncertain parameter of the plant (hA_i0, A_o, Qr_ref) moved by -10% / +10%: a plant the
+    identification never saw; the supervisor still switches, on the dominant model, bumpless."""
+    from mmdesign.plant import NonlinearPlant
+    from mmdesign.uncertainty import with_parameters
+
+    d, _ = gated_reactor
+    nominal = dict(d.spec.plant.parameters)
+    moved = {name: scale * nominal[name] for name, _ in d.spec.plant.uncertainty}
+    plant = NonlinearPlant(with_parameters(d.spec.plant, moved), d.spec.sampling_time)
+    for mode in ("off", d.spec.compensation):
+        _assert_follows(d, simulate(d, d.spec.scenarios[0], mode, plant=plant), f"x{scale} {mode}")
