@@ -613,11 +613,11 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--studies", nargs="+", metavar="DIR", help="with --out FILE.md: append the Monte Carlo studies "
                                                                "of these folders (their summary.md)")
     _path(c, "--locked-in", kind="input", nargs="+", metavar="SPEC", dest="locked_in",
-                   help="with --out FILE.md: add the table 'Supervisor: before and after', every scenario of these "
-                        "specs with their supervisor and with the locked-in one it replaced (on their plant: too)")
+          help="with --out FILE.md: add the table 'Supervisor: before and after', every scenario of these "
+               "specs with their supervisor and with the locked-in one it replaced (on their plant: too)")
     c.add_argument("--before", metavar="DIR",
-          help="with --locked-in: DIR/<name>.yaml is spec <name> as shipped before (its models, controller and "
-               "supervisor), run on today's scenarios; default: the spec with the locked-in supervisor")
+                   help="with --locked-in: DIR/<name>.yaml is spec <name> as shipped before (its models, controller "
+                        "and supervisor), run on today's scenarios; default: the spec with the locked-in supervisor")
     c.set_defaults(func=cmd_campaign)
     c = verb("verify", help="C against the Python reference on every scenario (exit 4 on mismatch)")
     c.add_argument("spec")

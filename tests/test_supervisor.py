@@ -83,14 +83,18 @@ def test_unknown_transfer_is_refused():
     assert p.path == "supervisor.transfer" and "'bumpless' or 'none'" in p.expected
 
 
-def test_cli_exit_2_with_one_located_line(tmp_path):
+@pytest.mark.parametrize("sup,key", [("{criterion: activation, delta: 0.1}", "supervisor.delta"),
+                                     ("{criterion: argmin_mu}", "supervisor.criterion")])
+def test_cli_exit_2_with_one_located_line(tmp_path, sup, key):
     bad = tmp_path / "bad.yaml"
-    bad.write_text(_with("{criterion: activation, delta: 0.1}"))
-    r = run_cli("check", bad, cwd=ROOT)
-    assert r.returncode == 2
-    lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith(f"{bad}:") and "supervisor.delta" in lines[0]
-    assert "Traceback" not in r.stderr
+    bad.write_text(_with(sup))
+    line_no = BASE.splitlines().index(SUP_LINE) + 1
+    for verb in (["check"], ["design", "--out", tmp_path / "d"]):
+        r = run_cli(verb[0], bad, *verb[1:], cwd=ROOT)
+        assert r.returncode == 2
+        lines = r.stderr.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith(f"{bad}:{line_no}:") and key in lines[0], lines
+        assert "Traceback" not in r.stderr and not (tmp_path / "d").exists()
 
 
 def test_reference_ramp_reads_and_is_linear():
@@ -166,17 +170,24 @@ def test_bumpless_transfer_is_what_removes_the_bump(specs, designs):
 @pytest.mark.parametrize("criterion", CRITERIA)
 @pytest.mark.parametrize("transfer", TRANSFERS)
 def test_c_supervisor_matches_python(specs, criterion, transfer):
-    """Every rule and transfer in the generated C: 1e-9 and `active` identical on every scenario and mode."""
+    """Every rule and transfer in the generated C: 1e-9 and `active` identical on every scenario and mode.
+    On the reactor with one integral weight for the bank: with the shipped, faster controller 1,
+    `fictitious_reference` amplifies a change of the reference 1e8-fold along the run and `blend` with
+    `transfer: none` is in a limit cycle, loops that verify refuses to compare sample by sample
+    (docs/method.md, "Supervisor"); the default rule on the shipped reactor is verified by make generate."""
     require_tool("gcc")
     from mmdesign.pipeline import design
     from mmdesign.verify import verify_design
+
+    q = next(line for line in BASE.splitlines() if line.strip().startswith("Q:"))
+    one_weight = parse_spec(BASE.replace(q, "  Q: {state: 0.01, integral: 1.0e-6}"), "reactor.yaml")
 
     kw: dict = {"criterion": criterion, "transfer": transfer}
     if criterion == "blend":
         kw.update(hysteresis=0.0, dwell=0)
     elif criterion in ("prediction", "fictitious_reference"):
         kw.update(zeta=1.0, beta=0.5, delta=0.2)
-    report = verify_design(design(with_supervisor(specs["reactor"], **kw)))
+    report = verify_design(design(with_supervisor(one_weight, **kw)))
     assert report.ok, report.text()
     assert all(r.active_mismatches == 0 and r.ties_excused == 0 for r in report.runs), report.text()
 
