@@ -346,6 +346,7 @@ def test_design_prints_the_shares_and_warns_about_a_controller_never_applied(des
         assert "step_fault, noisy_mismatch" in line
 
 
+@pytest.mark.slow  # designs the numerical example (decay_rate: max, a bisection)
 def test_design_of_a_spec_whose_controllers_are_all_applied_prints_shares_only(tmp_path, capsys):
     from mmdesign.cli import main
 
@@ -356,6 +357,7 @@ def test_design_of_a_spec_whose_controllers_are_all_applied_prints_shares_only(t
     assert err == ""
 
 
+@pytest.mark.slow  # designs zones twice (the fixture and the CLI)
 def test_simulate_warns_only_about_a_controller_that_no_scenario_applies(zones, tmp_path, capsys):
     """A scenario that stays in zone 0 prints 0% for controllers 1 and 2 but no warning: the staircase
     applies them. The reactor's controller 2 is applied in no scenario: simulate warns."""
