@@ -68,7 +68,7 @@ MC_RUNS ?= 500
 campaign: $(STAMP)
 	$(PY) -m mmdesign campaign specs/reactor_identified.yaml --runs $(MC_RUNS) --seed 1 --workers 2 --quiet --out docs/campaign/reactor_identified_mc
 	$(PY) -m mmdesign campaign specs/tank.yaml --runs $(MC_RUNS) --seed 1 --workers 2 --quiet --out docs/campaign/tank_mc
-	$(PY) -m mmdesign campaign specs/numerical.yaml specs/reactor.yaml specs/reactor_identified.yaml --out docs/campaign.md --plots docs/campaign --locked-in specs/numerical.yaml specs/reactor.yaml specs/reactor_identified.yaml specs/zones.yaml specs/tank.yaml specs/reactor_filtered.yaml specs/reactor_plant.yaml --before docs/campaign/before --studies docs/campaign/reactor_identified_mc docs/campaign/tank_mc
+	$(PY) -m mmdesign campaign specs/numerical.yaml specs/reactor.yaml specs/reactor_identified.yaml --out docs/campaign.md --plots docs/campaign --locked-in specs/numerical.yaml specs/reactor.yaml specs/reactor_identified.yaml specs/zones.yaml specs/tank.yaml specs/reactor_filtered.yaml specs/reactor_plant.yaml specs/reactor_linearized.yaml specs/tanks.yaml --before docs/campaign/before --studies docs/campaign/reactor_identified_mc docs/campaign/tank_mc
 
 ## firmware: cross-compile every generated controller for Cortex-M4F; size, stack, PIL report
 firmware: $(STAMP)

@@ -33,8 +33,8 @@ def reactor_job(gated_reactor):
     spec = d.spec
     src = loop_sources(d, nonlinear_plant_functions(spec.plant))
     return Job(src, tuple(spec.campaign.scenarios), ("off", "always", "gated"), 11, spec.sampling_time, 1,
-               spec.detector.settle, spec.plant, tuple(spec.plant.x0), tuple(d.mm.centers),
-               spec.controller.u_initial)
+               spec.detector.settle, spec.plant, tuple(spec.plant.x0), centers=tuple(d.mm.centers),
+               u_initial=spec.controller.u_initial)
 
 
 def _text(rows):
