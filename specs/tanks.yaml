@@ -61,7 +61,10 @@ compensation: gated
 detector: {noise_std: 0.002, seeds: 3}
 observer: {decay_rate: max}
 controller:
-  Q: {state: 1.0, integral: 1.0e-3}
+  # integral weights grow with each zone's DC gain (2.4, 4.9, 7.3 m per L/s), so that every zone's
+  # own loop is as fast as the low zone's: with one weight the switching supervisor tracked 21% worse
+  # after the fault than the single low-zone controller it replaced (docs/campaign.md, before/after)
+  Q: [{state: 1.0, integral: 1.0e-3}, {state: 1.0, integral: 4.0e-3}, {state: 1.0, integral: 1.5e-2}]
   R: 100.0                  # (L/s)^-2
   u_min: 0.0                # L/s
   u_max: 0.25               # L/s
