@@ -9,7 +9,7 @@ SPECS := $(sort $(wildcard specs/*.yaml) $(IDENTIFIED) $(LINEARIZED))
 # The design reports show the Cortex-M4F figures of the last `make firmware` run (docs/firmware.json).
 FIRMWARE_JSON := $(if $(wildcard docs/firmware.json),--firmware docs/firmware.json)
 
-.PHONY: all venv generate test test-fast bench bench-campaign observers firmware plots campaign schema clean report-screenshots
+.PHONY: all venv generate test test-fast bench bench-campaign bench-detection observers firmware plots campaign schema clean report-screenshots
 
 all: generate
 
@@ -86,6 +86,11 @@ report-screenshots: $(STAMP)
 ## observers: the observer kinds side by side (uimo, pimo, filtered settings): docs/observers.md and .png
 observers: $(STAMP)
 	$(PY) bench/observers.py --out docs/observers.md
+
+## bench-detection: the detector variants of docs/method.md ("Detection on the real plant") on 200
+## drawn plants, on the campaign engine (prints the table that docs/method.md records)
+bench-detection: $(STAMP)
+	$(PY) bench/detection.py --runs 200 --seed 1
 
 ## bench-campaign: only the Monte Carlo campaign's section of docs/benchmarks.md (bench/campaign_bench.py)
 bench-campaign: $(STAMP)

@@ -2,12 +2,19 @@
 
 The detector (:mod:`mmdesign.detector`) is calibrated after the reference exists: fault-free
 closed-loop runs of the spec's scenarios (:func:`mmdesign.reference.simulate`, compensation off)
-give the residual r = f-hat, and the detector's own CasADi block is replayed on it.
+give the residual r = f-hat, and the detector's own CasADi block is replayed on it
+(:func:`mmdesign.detector.replay`).
 
-nu covers the largest |d| that the model error alone produces on armed samples (noise-free runs),
-plus two noise standard deviations; h gives the false-alarm rate of the spec by Siegmund's
-approximation of the average run length; then the detector is replayed on the noisy calibration
-runs, and nu is raised until none of them alarms.
+The runs are made on the spec's plant (its ``plant:`` section, else its multimodel) and, when
+``plant.uncertainty`` is declared, on ``detector.plants`` plants drawn from it (seeds
+CALIBRATION_SEED + i), so that the false-alarm rate holds over the declared set:
+
+1. with ``arming: evidence``, the settling bound is ARM_SIGMAS standard deviations of the noise
+   part of the measurement's smoothed lag m_y (noisy minus noise-free runs);
+2. nu covers the largest |d| that the model error alone produces on armed samples (noise-free runs,
+   on samples armed in any run of that plant and scenario), plus MEAN_MARGIN noise standard deviations;
+3. h gives the false-alarm rate of the spec by Siegmund's approximation of the average run length;
+4. the detector is replayed on the noisy calibration runs, and nu is raised until none of them alarms.
 
 :func:`calibrated` is the stage; ``mmdesign.pipeline.design`` composes spec -> certified design ->
 calibrated design.
@@ -20,40 +27,55 @@ import numpy as np
 from scipy.optimize import brentq
 
 from .design import Design
-from .detector import DetectorDesign, replay
+from .detector import DetectorDesign, Replay, replay
 from .errors import DesignError
 from .reference import Plant, simulate
 from .spec import Spec
 
 SIEGMUND_SHIFT = 1.166  # Siegmund's correction of the threshold, in noise standard deviations
 MEAN_MARGIN = 2.0  # the worst fault-free increment mean, -MEAN_MARGIN sigma below the drift
+ARM_SIGMAS = 5.0  # the settling bound, in noise standard deviations of the smoothed lag m_y
+ARM_FORGETTING = 0.1  # lambda_m of the settling filters
+CALIBRATION_SEED = 20_000  # drawn calibration plants use seeds CALIBRATION_SEED + i
+INF = float("inf")
 
 
 def calibrated(d: Design) -> Design:
     """The certified design ``d`` with its detector calibrated when compensation is 'gated'."""
     if d.spec.compensation != "gated":
         return d
-    return dataclasses.replace(d, detector=calibrate(d, calibration_plant(d.spec)))
+    return dataclasses.replace(d, detector=calibrate(d))
 
 
 def calibration_plant(spec: Spec) -> Plant | None:
-    """The plant the detector is calibrated on: the spec's plant: section, else its multimodel."""
+    """The spec's own plant: its plant: section, else None (its multimodel)."""
+    return calibration_plants(dataclasses.replace(spec, detector=dataclasses.replace(spec.detector, plants=0)))[0]
+
+
+def calibration_plants(spec: Spec) -> list[Plant | None]:
+    """The plants the detector is calibrated on: the spec's plant: section (else its multimodel,
+    None), then, when ``plant.uncertainty`` is declared and ``detector.plants`` > 0, the corners of
+    its box (:func:`mmdesign.uncertainty.vertices`: where the model error is largest, which random
+    draws miss) and ``detector.plants`` plants drawn from it."""
     if spec.plant is None:
-        return None
+        return [None]
     from .plant import NonlinearPlant
+    from .uncertainty import draw_plant, vertices, with_parameters
 
-    return NonlinearPlant(spec.plant, spec.sampling_time)
+    plants: list[Plant | None] = [NonlinearPlant(spec.plant, spec.sampling_time)]
+    if spec.plant.uncertainty and spec.detector.plants > 0:
+        for corner in vertices(spec.plant):
+            plants.append(NonlinearPlant(with_parameters(spec.plant, corner), spec.sampling_time))
+        for i in range(spec.detector.plants):
+            drawn, _ = draw_plant(spec.plant, CALIBRATION_SEED + i)
+            plants.append(NonlinearPlant(drawn, spec.sampling_time))
+    return plants
 
 
-def baseline_residual(r: np.ndarray, lam: float) -> np.ndarray:
-    """d(k) = r(k) - b(k-1) with an always-adapting baseline b(k) = b(k-1) + lambda (r(k) - b(k-1)):
-    the increments the CUSUM would see if nothing ever alarmed (the calibration's statistics)."""
-    d = np.empty(len(r))
-    b = 0.0
-    for k, rk in enumerate(r):
-        d[k] = rk - b
-        b = b + lam * (rk - b)
-    return d
+def increments(rep: Replay, r: np.ndarray) -> np.ndarray:
+    """d(k) = r(k) - b(k-1) of a replay whose CUSUM never leaves rest (nu = h = inf), i.e. with an
+    always-adapting baseline: the increments the CUSUM sees if nothing alarms."""
+    return r - np.concatenate([[0.0], rep.baseline[:-1]])
 
 
 def siegmund_threshold(sigma: float, false_alarm_rate: float) -> float:
@@ -65,36 +87,55 @@ def siegmund_threshold(sigma: float, false_alarm_rate: float) -> float:
     return max(0.0, (x - SIEGMUND_SHIFT) * sigma)
 
 
-def calibrate(d: Design, plant: Plant | None = None) -> DetectorDesign:
-    """Design nu and h of the detector of a design ``d`` from fault-free runs of its scenarios."""
+def calibrate(d: Design, plants: list[Plant | None] | None = None) -> DetectorDesign:
+    """Design the detector of a design ``d`` from fault-free runs of its scenarios on ``plants``
+    (default: :func:`calibration_plants`)."""
     spec, ds = d.spec, d.spec.detector
     if not spec.scenarios:
         raise DesignError("compensation: gated needs at least one scenario to calibrate the detector on; "
                           "add one under 'scenarios'")
+    plants = calibration_plants(spec) if plants is None else plants
     noise = ds.noise_std if ds.noise_std is not None else max(sc.noise_std for sc in spec.scenarios)
-    probe = DetectorDesign(ds.forgetting, 0.0, 0.0, ds.settle, ds.rearm, noise, 0.0, 0.0, ds.false_alarm_rate, 0, 0,
-                           reference_tolerance=ds.reference_tolerance)
-    nu_model, noisy, refs = 0.0, [], []
-    span = 0.0
-    for sc in spec.scenarios:
-        clean = dataclasses.replace(sc, fault=None, noise_std=0.0)
-        tr0 = simulate(d, clean, ftc=False, plant=plant)
-        span = max(span, float(np.ptp(tr0.y_true)))
-        d0 = baseline_residual(tr0.f_hat, ds.forgetting)
-        armed = replay(probe, tr0.f_hat, tr0.y_ref)[2]  # where the detector is armed
+    evidence = ds.arming == "evidence"
+    probe = DetectorDesign(ds.forgetting, INF, INF, ds.settle, ds.rearm, noise, 0.0, 0.0, ds.false_alarm_rate, 0, 0,
+                           ds.reference_tolerance, ds.arming, INF if evidence else 0.0,
+                           ARM_FORGETTING if evidence else 0.0, len(plants))
+    # fault-free runs: per plant and scenario, one without noise and `seeds` with (one on drawn plants)
+    groups, span = [], 0.0
+    distinct = {(sc.steps, sc.reference, repr(sc.x0)): sc for sc in spec.scenarios}.values()  # fault-free, the same
+    for i, plant in enumerate(plants):
+        for sc in distinct:
+            clean = dataclasses.replace(sc, fault=None, noise_std=0.0)
+            tr0 = simulate(d, clean, ftc=False, plant=plant)
+            span = max(span, float(np.ptp(tr0.y_true)))
+            noisy = [simulate(d, dataclasses.replace(clean, noise_std=noise, seed=1000 + seed), ftc=False, plant=plant)
+                     for seed in range(1, (ds.seeds if i == 0 else 1) + 1)]
+            groups.append((tr0, noisy))
+    if evidence:  # 1. the settling bound from the noise of the smoothed lags
+        lags = []
+        for tr0, noisy in groups:
+            m0 = replay(probe, tr0.f_hat, tr0.y_meas, tr0.y_ref).settling
+            lags += [replay(probe, t.f_hat, t.y_meas, t.y_ref).settling - m0 for t in noisy]
+        sigma_m = float(np.std(np.concatenate(lags))) if lags else 0.0
+        probe = dataclasses.replace(probe, arm_bound=max(ARM_SIGMAS * sigma_m, 1e-6 * max(span, 1.0)))
+    nu_model, pooled, refs = 0.0, [], []
+    for tr0, noisy in groups:  # 2. the model error on armed samples, and the noise part of d
+        rep0 = replay(probe, tr0.f_hat, tr0.y_meas, tr0.y_ref)
+        d0 = increments(rep0, tr0.f_hat)
+        reps = [replay(probe, t.f_hat, t.y_meas, t.y_ref) for t in noisy]
+        armed = np.logical_or.reduce([rep0.armed] + [rp.armed for rp in reps]) if evidence else rep0.armed
         if armed.any():
             nu_model = max(nu_model, float(np.max(np.abs(d0[armed]))))
-        for seed in range(1, ds.seeds + 1):
-            tr = simulate(d, dataclasses.replace(clean, noise_std=noise, seed=1000 + seed), ftc=False, plant=plant)
-            noisy.append((baseline_residual(tr.f_hat, ds.forgetting) - d0)[armed])
-            refs.append((tr.f_hat, tr.y_ref))
-    pooled = np.concatenate(noisy) if noisy else np.zeros(1)
-    sigma_d = max(float(np.std(pooled)), 1e-9 * max(span, 1.0))
-    h = siegmund_threshold(sigma_d, ds.false_alarm_rate)
-    det = DetectorDesign(ds.forgetting, nu_model + MEAN_MARGIN * sigma_d, h, ds.settle, ds.rearm, noise, sigma_d,
-                         nu_model, ds.false_alarm_rate, len(refs), 0, reference_tolerance=ds.reference_tolerance)
-    for _ in range(60):  # replay the step's detector: raise nu until no calibration run alarms
-        alarms = sum(int(replay(det, r, y)[0].any()) for r, y in refs)
+        for t, rp in zip(noisy, reps):
+            pooled.append((increments(rp, t.f_hat) - d0)[armed])
+            refs.append(t)
+    noise_d = np.concatenate(pooled) if pooled else np.zeros(1)
+    sigma_d = max(float(np.std(noise_d)) if len(noise_d) else 0.0, 1e-9 * max(span, 1.0))
+    h = siegmund_threshold(sigma_d, ds.false_alarm_rate)  # 3.
+    det = dataclasses.replace(probe, nu=nu_model + MEAN_MARGIN * sigma_d, h=h, sigma_d=sigma_d, nu_model=nu_model,
+                              calibration_runs=len(refs))
+    for _ in range(60):  # 4. replay the step's detector: raise nu until no calibration run alarms
+        alarms = sum(int(replay(det, t.f_hat, t.y_meas, t.y_ref).detected.any()) for t in refs)
         if alarms == 0:
             return det
         det = dataclasses.replace(det, nu=det.nu * 1.1 + sigma_d)

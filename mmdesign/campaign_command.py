@@ -85,7 +85,8 @@ def run(args: Any, load_plant_spec, make_design=None) -> int:
     settle = camp.settle if camp is not None and camp.settle is not None else spec.detector.settle
     job = Job(sources, scenarios, modes, int(args.seed), spec.sampling_time, 1, settle, plant_spec,
               tuple(plant_spec.x0) if plant_spec is not None else None, tuple(spec.partial_models),
-              tuple(float(c) for c in d.mm.centers), float(spec.controller.u_initial))
+              tuple(float(c) for c in d.mm.centers), float(spec.controller.u_initial),
+              window=camp.window if camp is not None else None)
     span = max(1.0, max(abs(v) for sc in scenarios for _, v in sc.reference))
     tol = args.rk_tolerance * span
     substeps, err = check_substeps(job, tol)
@@ -115,7 +116,7 @@ def run(args: Any, load_plant_spec, make_design=None) -> int:
     else:
         plant_text = "The plant is the design's own multimodel, compiled with the generated controller."
     faulted = frozenset(sc.name for sc in scenarios if sc.fault is not None)
-    from .campaign_engine import settled_mask
+    from .campaign_engine import after_start, settled_mask
 
     unsettled = frozenset(sc.name for sc in scenarios if not settled_mask(sc.reference_signal(), settle).any())
     ctx = Context(spec.name, args.runs, int(args.seed), modes, tuple((sc.name, getattr(sc, "description", "") or "")
@@ -124,7 +125,9 @@ def run(args: Any, load_plant_spec, make_design=None) -> int:
                                                                              else ())),
                   tuple(camp.tolerances) if camp is not None else (), units.y, units.u, units.time,
                   spec.sampling_time, plant_text, settle, "mmdesign campaign " + " ".join(
-                      shlex.quote(a) for a in _command_args(args)))
+                      shlex.quote(a) for a in _command_args(args)),
+                  frozenset(sc.name for sc in scenarios if after_start(sc) is not None),
+                  camp.window if camp is not None else None)
     # the worst run: the largest RMS (a diverged run first)
     cols = job.columns
     i_rms = cols.index("rms")

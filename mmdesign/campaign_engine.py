@@ -25,8 +25,10 @@ Per-run figures (the columns of ``results.csv``), y the true output, y_c the ref
   input clipped to [u_min, u_max];
 - ``dominant_share``: share of the settled samples on which the applied controller is the dominant
   model's, argmax mu(u(k-1)) (:func:`mmdesign.switching.dominant`; NaN without settled samples).
+- ``rms_after``: RMS of y - y_c over ``window`` samples from the sensor fault's (else the input
+  disturbance's) start, to the end of the run without a window (NaN in a scenario with neither).
 
-A run whose plant state diverges has NaN figures from ``rms`` to ``peak``.
+A run whose plant state diverges has NaN figures from ``rms`` to ``peak`` and ``rms_after``.
 """
 from __future__ import annotations
 
@@ -44,7 +46,7 @@ from .spec import FaultSignal, Scenario
 from .switching import dominant_share
 
 METRICS = ("rms", "rms_settled", "peak", "detected", "detection_delay", "false_alarm", "f_hat_rms", "switches",
-           "saturated_share", "dominant_share")  # results.csv's figures: extended at the end, never reordered
+            "saturated_share", "dominant_share", "rms_after")  # results.csv's figures: extended at the end, never reordered
 INTEGER_METRICS = {"detected", "false_alarm", "switches"}
 MODE_NAMES = tuple(MODES)  # off, always, gated
 MAX_SUBSTEPS = 256
@@ -67,6 +69,7 @@ class Job:
     models: tuple = ()  # the partial models, for the multimodel plant's x(0) (their initial_state)
     centers: tuple[float, ...] = ()  # the activation centers (eq. (3)), for dominant_share (none: NaN)
     u_initial: float = 0.0  # u(-1), the decision variable of the first sample
+    window: int | None = None  # samples of rms_after (None: to the end of the run)
 
     @property
     def parameters(self) -> tuple[str, ...]:
@@ -126,10 +129,19 @@ def _rms(x: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.square(x)))) if len(x) else math.nan
 
 
+def after_start(sc: Scenario) -> int | None:
+    """The first sample of ``rms_after``: the sensor fault's start, else the disturbance's; None without."""
+    if sc.fault is not None:
+        return int(sc.fault.start)
+    dist = getattr(sc, "disturbance", None)
+    return int(dist.start) if dist is not None else None
+
+
 def metrics(rows: np.ndarray, status: int, sc: Scenario, settled: np.ndarray, centers: Sequence[float] = (),
-            u_initial: float = 0.0) -> dict[str, float]:
+            u_initial: float = 0.0, window: int | None = None) -> dict[str, float]:
     """The figures of one run from its recorded signals (see the module docstring); ``centers`` and
-    ``u_initial`` name the dominant model of each sample (without centers, dominant_share is NaN)."""
+    ``u_initial`` name the dominant model of each sample (without centers, dominant_share is NaN);
+    ``window``: the samples of rms_after."""
     y_ref, y = rows[:, _COL["y_ref"]], rows[:, _COL["y_true"]]
     detected = rows[:, _COL["detected"]] > 0.5
     onsets = np.nonzero(detected & ~np.concatenate([[False], detected[:-1]]))[0]
@@ -145,6 +157,8 @@ def metrics(rows: np.ndarray, status: int, sc: Scenario, settled: np.ndarray, ce
     fe = (rows[:, _COL["f_hat"]] - rows[:, _COL["f"]])[k0:]
     active = rows[:, _COL["active"]]
     sat = (rows[:, _COL["status"]].astype(np.int64) & STATUS_SATURATED) != 0
+    a = after_start(sc)
+    rms_after = math.nan if (status or a is None) else _rms(err[a:len(err) if window is None else a + window])
     return {**head,
             "detected": int(len(after) > 0),
             "detection_delay": float(after[0] - k0) if (sensor and len(after)) else math.nan,
@@ -152,7 +166,8 @@ def metrics(rows: np.ndarray, status: int, sc: Scenario, settled: np.ndarray, ce
             "f_hat_rms": _rms(fe) if np.all(np.isfinite(fe)) else math.nan,
             "switches": int(np.count_nonzero(np.diff(active))),
             "saturated_share": float(np.mean(sat)),
-            "dominant_share": _dominant_share(rows, settled, centers, u_initial)}
+            "dominant_share": _dominant_share(rows, settled, centers, u_initial),
+            "rms_after": rms_after}
 
 
 def _dominant_share(rows: np.ndarray, settled: np.ndarray, centers: Sequence[float], u_initial: float) -> float:
@@ -180,7 +195,7 @@ def run_chunk(job: Job, first: int, stop: int) -> list[tuple]:
         for si, sc in enumerate(job.scenarios):
             for mode in job.modes:
                 rows, status = run_one(job, dr, si, mode)
-                m = metrics(rows, status, sc, masks[si], job.centers, job.u_initial)
+                m = metrics(rows, status, sc, masks[si], job.centers, job.u_initial, job.window)
                 out.append((run, sc.name, mode, dr.noise_seed, *(dr.values[k] for k in job.parameters),
                             *(m[k] for k in METRICS)))
     return out

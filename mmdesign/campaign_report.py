@@ -28,7 +28,12 @@ FIGURES = {
     "switches": ("controller switches", False),
     "saturated_share": ("share of samples saturated", False),
     "dominant_share": ("share of settled samples on the dominant model", False),
+    "rms_after": ("RMS of y - y_c after the fault", True),
 }
+# the figures compared run by run between two modes (gated against off), and the quantiles shown
+PAIRED = ("rms", "rms_settled", "rms_after")
+PAIRED_QUANTILES = (0.5, 0.95, 0.99)
+PROMPT = 10  # samples: a detection at most this late after the fault's start is counted as prompt
 
 
 @dataclass(frozen=True)
@@ -51,6 +56,8 @@ class Context:
     plant_text: str  # how the plant was integrated and checked
     settle: int
     command: str
+    windowed: frozenset[str] = frozenset()  # scenarios with a fault or a disturbance: they have rms_after
+    window: int | None = None  # samples of rms_after (None: to the end of the run)
 
 
 def _fmt(x: Any) -> str:
@@ -88,6 +95,8 @@ def _met(values: dict[str, np.ndarray], ctx: Context, scenario: str) -> tuple[di
             continue
         if name in ("rms_settled", "peak") and scenario in ctx.unsettled:
             continue
+        if name == "rms_after" and scenario not in ctx.windowed:
+            continue
         v = values[name]
         out[name] = np.where(np.isnan(v), False, v <= limit)  # a missing figure (no detection) fails
     n = len(next(iter(values.values())))
@@ -104,6 +113,73 @@ def table(columns: Sequence[str], rows: Sequence[tuple]) -> dict[tuple[str, str]
     for r in rows:
         groups.setdefault((r[idx["scenario"]], r[idx["mode"]]), []).append(r)
     return {key: {m: np.array([float(r[idx[m]]) for r in g]) for m in METRICS} for key, g in groups.items()}
+
+
+def paired(columns: Sequence[str], rows: Sequence[tuple], scenario: str, figure: str, mode: str,
+           against: str) -> np.ndarray:
+    """figure(mode) - figure(against) of each run of ``scenario`` that has both (the same plant and noise)."""
+    idx = {c: j for j, c in enumerate(columns)}
+    by: dict[str, dict[int, float]] = {mode: {}, against: {}}
+    for r in rows:
+        if r[idx["scenario"]] == scenario and r[idx["mode"]] in by:
+            by[r[idx["mode"]]][int(r[idx["run"]])] = float(r[idx[figure]])
+    runs = sorted(set(by[mode]) & set(by[against]))
+    d = np.array([by[mode][i] - by[against][i] for i in runs])
+    return d[np.isfinite(d)]
+
+
+def paired_markdown(ctx: Context, columns: Sequence[str], rows: Sequence[tuple], mode: str = "gated",
+                    against: str = "off") -> list[str]:
+    """The run-by-run comparison of ``mode`` with ``against``: per scenario, the false-alarm runs and the
+    detection delay quantiles of ``mode``, and the quantiles and the largest of the difference of each
+    figure of :data:`PAIRED` (negative: ``mode`` better on every run)."""
+    if mode not in ctx.modes or against not in ctx.modes:
+        return []
+    data = table(columns, rows)
+    window = f"{ctx.window} samples" if ctx.window is not None else "the end of the run"
+    qs = " / ".join(f"{100 * q:g}%" for q in PAIRED_QUANTILES)
+    lines = [f"## {mode.capitalize()} against {against}, run by run", "",
+             f"Each run is one drawn plant and noise in both modes. *False-alarm runs*: runs of {mode} with a "
+             f"detection before the sensor fault's start (any, without a sensor fault). *Delay*: samples from the "
+             f"fault's start to {mode}'s first detection ({qs} / max over the runs that detect; *within {PROMPT}*: runs "
+             f"detecting in at most {PROMPT} samples). *RMS after*: of y - y_c from the fault's (or the disturbance's) "
+             f"start to {window}, in {ctx.units_y}. *{mode} - {against}*: the difference of a figure on the same "
+             f"run, {qs} / max over the runs ({ctx.units_y}; a negative max: {mode} better on every run).", "",
+             f"| scenario | runs | false-alarm runs | delay {qs} / max | within {PROMPT} | undetected | "
+             f"RMS after, {mode}: {qs} / max | RMS after, {against}: 50% | runs {mode} RMS after < {against} | "
+             + " | ".join(f"{mode} - {against}, {f}" for f in PAIRED) + " |",
+             "|---|---|---|---|---|---|---|---|---|" + "---|" * len(PAIRED)]
+
+    def qtext(v: np.ndarray, digits: str) -> str:
+        if not len(v):
+            return "-"
+        return " / ".join(format(x, digits) for x in (*np.quantile(v, PAIRED_QUANTILES), np.max(v)))
+
+    for name, _ in ctx.scenarios:
+        g, o = data.get((name, mode)), data.get((name, against))
+        if g is None or o is None:
+            continue
+        n = len(g["rms"])
+        fa = int(np.sum(g["false_alarm"] > 0))
+        if name in ctx.faulted:
+            delay = g["detection_delay"][np.isfinite(g["detection_delay"])]
+            dcells = [qtext(delay, ".0f"), str(int(np.sum(delay <= PROMPT))), str(n - len(delay))]
+        else:
+            dcells = ["-", "-", "-"]
+        if name in ctx.windowed:
+            ra = g["rms_after"][np.isfinite(g["rms_after"])]
+            diff = paired(columns, rows, name, "rms_after", mode, against)
+            acells = [qtext(ra, ".3f"), f"{np.median(o['rms_after'][np.isfinite(o['rms_after'])]):.3f}",
+                      str(int(np.sum(diff < 0)))]
+        else:
+            acells = ["-", "-", "-"]
+        pcells = []
+        for f in PAIRED:
+            diff = paired(columns, rows, name, f, mode, against)
+            pcells.append(" / ".join(f"{x:+.3f}" for x in (*np.quantile(diff, PAIRED_QUANTILES), np.max(diff)))
+                          if len(diff) else "-")
+        lines.append(f"| {name} | {n} | {fa} | " + " | ".join(dcells + acells + pcells) + " |")
+    return lines + [""]
 
 
 def summary_markdown(ctx: Context, columns: Sequence[str], rows: Sequence[tuple], figures: Sequence[str]) -> str:
@@ -136,6 +212,7 @@ def summary_markdown(ctx: Context, columns: Sequence[str], rows: Sequence[tuple]
                 cells = [f"{np.mean(met[n]):.3f}" if n in met else "-" for n, _ in ctx.tolerances]
                 lines.append(f"| {name} | {mode} | " + " | ".join(cells) + f" | {np.mean(every):.3f} |")
         lines.append("")
+    lines += paired_markdown(ctx, columns, rows)
     for name, description in ctx.scenarios:
         lines += [f"## {name}", "", description or "(no description)", "",
                   "| mode | figure | mean | 5% | 50% | 95% | n |", "|---|---|---|---|---|---|---|"]

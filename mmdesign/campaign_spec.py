@@ -7,6 +7,8 @@
                                    # rms_settled and peak (default: detector.settle)
       phases: {heating: 0, hold: 150, cooling: 600}   # named from a first sample on (report only)
       tolerances: {rms_settled: 0.5, peak: 1.5, detection_delay: 60, false_alarm: 0}
+      window: 120                  # samples of rms_after from the fault's (or disturbance's) start
+                                   # (default: to the end of the run)
       scenarios:                   # the form of the spec's scenarios, plus `disturbance`
         - name: sensor_step
           description: +3 K sensor step during the hold
@@ -22,7 +24,7 @@ from dataclasses import dataclass
 from typing import Any, Protocol
 
 METRICS = ("rms", "rms_settled", "peak", "detected", "detection_delay", "false_alarm", "f_hat_rms", "switches",
-           "saturated_share", "dominant_share")
+           "saturated_share", "dominant_share", "rms_after")
 # figures that a tolerance bounds from above (detected is what the others judge; a share on the
 # dominant model is better the larger it is)
 TOLERABLE = tuple(m for m in METRICS if m not in ("detected", "dominant_share"))
@@ -37,6 +39,7 @@ class CampaignSpec:
     settle: int | None = None
     phases: tuple[tuple[str, int], ...] = ()
     tolerances: tuple[tuple[str, float], ...] = ()
+    window: int | None = None  # samples of rms_after (None: from the fault's start to the end of the run)
 
 
 class Checker(Protocol):
@@ -56,12 +59,16 @@ def _shown(x: Any) -> str:
     return {list: "a list", dict: "a mapping"}.get(type(x), f"{x}")
 
 
-def read_campaign_extras(ck: Checker, base: tuple[Any, ...], max_steps: int) -> tuple[Any, Any, Any] | None:
-    """(settle, phases, tolerances) of the section at ``base``, or None after located problems."""
+def read_campaign_extras(ck: Checker, base: tuple[Any, ...], max_steps: int) -> tuple[Any, Any, Any, Any] | None:
+    """(settle, phases, tolerances, window) of the section at ``base``, or None after located problems."""
     ok = True
     settle = ck.get(base + ("settle",)) if isinstance(ck.get(base), dict) and "settle" in ck.get(base) else None
     if settle is not None and not (_is_int(settle) and 0 <= settle <= max_steps):
         ck.fail(base + ("settle",), f"is {_shown(settle)}", f"an integer number of samples in [0, {max_steps}]")
+        ok = False
+    window = ck.get(base + ("window",)) if isinstance(ck.get(base), dict) and "window" in ck.get(base) else None
+    if window is not None and not (_is_int(window) and 1 <= window <= max_steps):
+        ck.fail(base + ("window",), f"is {_shown(window)}", f"an integer number of samples in [1, {max_steps}]")
         ok = False
     section = ck.get(base) if isinstance(ck.get(base), dict) else {}
     phases: list[tuple[str, int]] = []
@@ -116,4 +123,5 @@ def read_campaign_extras(ck: Checker, base: tuple[Any, ...], max_steps: int) -> 
                     tolerances.append((str(name), float(limit)))
     if not ok:
         return None
-    return (None if settle is None else int(settle)), tuple(phases), tuple(tolerances)
+    return (None if settle is None else int(settle)), tuple(phases), tuple(tolerances), \
+        (None if window is None else int(window))

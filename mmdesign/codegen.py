@@ -115,7 +115,9 @@ def context(d: Design, precision: str | None = None, firmware: Path | None = Non
         "detector": None if d.detector is None else {
             "lam": d.detector.forgetting, "nu": d.detector.nu, "h": d.detector.h,
             "settle": int(d.detector.settle), "rearm": int(d.detector.rearm),
-            "ref_tol": d.detector.reference_tolerance},
+            "ref_tol": d.detector.reference_tolerance,
+            "evidence": d.detector.arming == "evidence", "arm_bound": d.detector.arm_bound,
+            "arm_lam": d.detector.arm_forgetting},
         "T_text": f"{mm.T:g}", "alpha_text": f"{g.alpha:.6g}", "u_initial_text": f"{ctrl.u_initial:g}",
         "ops": operation_count(d), "certificate": d.certificate.as_dict(),
         "bank": [{"K": b.K.tolist(), "rho": b.spectral_radius} for b in d.bank],

@@ -1,7 +1,7 @@
 """Can the calibrated fault detector see the faults of the spec's own scenarios?
 
 A detector calibrated on fault-free runs sets its drift nu above the model error and the noise
-(mmdesign/design/detector.py). When nu ends up above the faults the spec itself describes, gated
+(mmdesign/calibrate.py). When nu ends up above the faults the spec itself describes, gated
 compensation never engages and the design is a silent ``off``: :func:`check_detectable` refuses
 it (exit status 3) with the smallest fault that can be detected and what to change.
 
@@ -22,11 +22,11 @@ from .errors import DesignError
 from .reference import simulate
 
 
-def smallest_detectable(det: DetectorDesign, r: np.ndarray, y_ref: np.ndarray, start: int,
+def smallest_detectable(det: DetectorDesign, r: np.ndarray, y_meas: np.ndarray, y_ref: np.ndarray, start: int,
                         stop: int | None = None) -> float:
     """nu + h / L: the smallest step in f-hat that crosses h within the L armed samples of [start, stop)
     (armed as the detector of the step arms itself, replayed on the residual r = f-hat)."""
-    armed = replay(det, r, y_ref)[2][start:stop]
+    armed = replay(det, r, y_meas, y_ref).armed[start:stop]
     L = int(np.count_nonzero(armed))
     return float("inf") if L == 0 else det.nu + det.h / L
 
@@ -40,8 +40,8 @@ def undetected(d: Design, det: DetectorDesign, plant=None) -> list[tuple[str, fl
             continue
         tr = simulate(dd, sc, ftc="gated", plant=plant)
         if not np.any(tr.detected[sc.fault.start:] > 0):
-            missed.append((sc.name, sc.fault.magnitude, smallest_detectable(det, tr.f_hat, tr.y_ref, sc.fault.start,
-                                                                            sc.fault.stop)))
+            low = smallest_detectable(det, tr.f_hat, tr.y_meas, tr.y_ref, sc.fault.start, sc.fault.stop)
+            missed.append((sc.name, sc.fault.magnitude, low))
     return missed
 
 

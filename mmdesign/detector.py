@@ -32,9 +32,11 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-STATE_SIZE = 10  # b, b_s, b_f, g+, g-, engaged, re-arm count, samples since a reference change,
-#                  previous reference, held compensation
-PARAMETERS = ("forgetting", "nu", "h", "settle", "rearm", "reference_tolerance")  # :func:`replay`'s order
+STATE_SIZE = 13  # b, b_s, b_f, g+, g-, engaged, re-arm count, settled samples since a reference change,
+#                  previous reference, held compensation; the followers s_r, s_y and the settling lag m_y
+PARAMETERS = ("forgetting", "nu", "h", "settle", "rearm", "reference_tolerance", "arm_bound",
+              "arm_forgetting")  # the order of :func:`replay`'s parameters
+ARMINGS = ("fixed", "evidence")
 
 
 @dataclass(frozen=True)
@@ -53,6 +55,10 @@ class DetectorDesign:
     calibration_runs: int
     calibration_alarms: int  # with the final nu and h: 0
     reference_tolerance: float = 0.0  # output units: |y_c(k) - y_c(k-1)| beyond it is a reference change
+    arming: str = "fixed"  # 'fixed': `settle` samples after a reference change; 'evidence': see below
+    arm_bound: float = 0.0  # settled when |m_y| is at most this, output units ('evidence')
+    arm_forgetting: float = 0.0  # lambda_m of the followers s_r, s_y and of the settling lag m_y ('evidence')
+    calibration_plants: int = 1  # plants the calibration ran on (the spec's, and drawn ones)
 
     def as_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -64,16 +70,33 @@ class DetectorDesign:
 Value = ca.SX | float
 
 
-def detector_block(q: ca.SX, r: ca.SX, yc: ca.SX, lam: Value, nu: Value, h: Value, settle: Value,
-                   rearm: Value, ref_tol: Value = 0.0) -> tuple[ca.SX, ca.SX, ca.SX, ca.SX]:
+def detector_block(q: ca.SX, r: ca.SX, y: ca.SX, yc: ca.SX, p: tuple[Value, ...], evidence: bool
+                   ) -> tuple[ca.SX, ca.SX, ca.SX, ca.SX]:
     """One sample of the detector: (next detector state, detected, r - b_s or 0, armed).
 
-    ``q`` holds the :data:`STATE_SIZE` entries of the detector state; ``lam, nu, h, settle,
-    rearm, ref_tol`` are constants in the controller step and symbols in the calibration's replay.
-    A reference change is |y_c(k) - y_c(k-1)| > ref_tol (no exact comparison of floats: with
-    ref_tol = 0 it is any change, and a dithered reference needs ref_tol above its dither)."""
-    b, bs, bf, gp, gm, eng, cnt, since, y_prev, held = (q[i] for i in range(STATE_SIZE))
-    since_n = ca.if_else(ca.fabs(yc - y_prev) > ref_tol, 0.0, ca.fmin(since + 1.0, settle))
+    ``q`` holds the :data:`STATE_SIZE` entries of the detector state; ``p`` the values of
+    :data:`PARAMETERS`, constants in the controller step and symbols in the calibration's replay.
+    ``evidence`` selects the arming: on evidence (the residual's and the measurement's settling),
+    else after a fixed count. A reference change is |y_c(k) - y_c(k-1)| > ref_tol (no exact
+    comparison of floats: with ref_tol = 0 it is any change, and a dithered reference needs ref_tol
+    above its dither)."""
+    lam, nu, h, settle, rearm, ref_tol, arm_bound, lam_m = p
+    b, bs, bf, gp, gm, eng, cnt, since, y_prev, held, s_r, s_y, m_y = (q[i] for i in range(STATE_SIZE))
+    changed = ca.fabs(yc - y_prev) > ref_tol
+    if evidence:
+        # settling of the measurement: the lag of a follower s_y (forgetting lambda_m) is about
+        # slope / lambda_m; m_y smooths it (lambda_m again). Settled when |m_y| <= arm_bound. The
+        # residual's follower s_r is the baseline while not armed (below).
+        m_y_n = m_y + lam_m * ((y - s_y) - m_y)
+        s_r_n = s_r + lam_m * (r - s_r)
+        s_y_n = s_y + lam_m * (y - s_y)
+        settled = ca.fabs(m_y_n) <= arm_bound
+        # armed after `settle` consecutive settled samples, latched until the next reference change
+        since_n = ca.if_else(changed, 0.0,
+                             ca.if_else(since >= settle, settle, ca.if_else(settled, since + 1.0, 0.0)))
+    else:
+        m_y_n, s_r_n, s_y_n = m_y, s_r, s_y
+        since_n = ca.if_else(changed, 0.0, ca.fmin(since + 1.0, settle))
     armed = since_n >= settle
     dk = r - b
     gp_n = ca.if_else(armed, ca.fmax(0.0, gp + dk - nu), 0.0)
@@ -81,6 +104,8 @@ def detector_block(q: ca.SX, r: ca.SX, yc: ca.SX, lam: Value, nu: Value, h: Valu
     alarm = ca.logic_or(gp_n > h, gm_n > h)
     rest = ca.logic_and(gp_n == 0.0, gm_n == 0.0)
     b_rest = b + lam * (r - b)
+    if evidence:  # not armed: the baseline is the residual's follower, so it starts settled when armed
+        b_rest = ca.if_else(armed, b_rest, s_r_n)
     # not engaged: detect, or adapt the baseline while at rest
     adapt = ca.logic_and(ca.logic_not(alarm), rest)
     b_idle = ca.if_else(adapt, b_rest, b)
@@ -102,36 +127,58 @@ def detector_block(q: ca.SX, r: ca.SX, yc: ca.SX, lam: Value, nu: Value, h: Valu
     eng_n = ca.if_else(engaged, ca.if_else(over, 0.0, 1.0), ca.if_else(alarm, 1.0, 0.0))
     cnt_n = ca.if_else(engaged, ca.if_else(over, 0.0, cnt_eng), 0.0)
     comp = ca.if_else(engaged, c_eng, c_idle)
-    return ca.vertcat(b_n, bs_n, bf_n, gp_out, gm_out, eng_n, cnt_n, since_n, yc, comp), eng_n, comp, armed
+    q_next = ca.vertcat(b_n, bs_n, bf_n, gp_out, gm_out, eng_n, cnt_n, since_n, yc, comp, s_r_n, s_y_n, m_y_n)
+    return q_next, eng_n, comp, armed
 
 
-def step_detector(det: DetectorDesign | None, q: ca.SX, r: ca.SX, yc: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:
+def step_detector(det: DetectorDesign | None, q: ca.SX, r: ca.SX, y: ca.SX, yc: ca.SX
+                  ) -> tuple[ca.SX, ca.SX, ca.SX]:
     """The detector block of the controller step: (next state, detected, correction). Without a
     calibrated detector the state is carried unchanged and nothing is ever detected."""
     if det is None:
         return q, ca.SX(0), ca.SX(0)
-    q_next, detected, comp, _ = detector_block(q, r, yc, det.forgetting, det.nu, det.h, float(det.settle),
-                                               float(det.rearm), det.reference_tolerance)
+    q_next, detected, comp, _ = detector_block(q, r, y, yc, tuple(det.parameters()), det.arming == "evidence")
     return q_next, detected, comp
 
 
-@lru_cache(maxsize=8)
-def _replay_function(steps: int) -> ca.Function:
-    q, r, yc = ca.SX.sym("q", STATE_SIZE), ca.SX.sym("r"), ca.SX.sym("y_ref")
+@lru_cache(maxsize=16)
+def _replay_function(steps: int, evidence: bool) -> ca.Function:
+    q, r, y, yc = ca.SX.sym("q", STATE_SIZE), ca.SX.sym("r"), ca.SX.sym("y_meas"), ca.SX.sym("y_ref")
     p = ca.SX.sym("p", len(PARAMETERS))
-    q_next, detected, comp, armed = detector_block(q, r, yc, *(p[i] for i in range(len(PARAMETERS))))
-    one = ca.Function("detector", [q, r, yc, p], [q_next, ca.vertcat(detected, comp, armed)])
+    q_next, detected, comp, armed = detector_block(q, r, y, yc, tuple(p[i] for i in range(len(PARAMETERS))),
+                                                   evidence)
+    one = ca.Function("detector", [q, r, y, yc, p], [q_next, ca.vertcat(detected, comp, armed)])
     return one.mapaccum("detector_run", steps, [0], [0])
 
 
-def replay(det: DetectorDesign, r: np.ndarray, y_ref: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The detector of the controller step run over recorded r(k), y_ref(k) from its initial state:
-    (detected(k), correction(k), armed(k)). The same CasADi expressions as the step, so the same
-    doubles in the same order."""
+@dataclass(frozen=True)
+class Replay:
+    """The detector replayed over a record: one entry per sample k."""
+
+    detected: np.ndarray  # 1 while a fault is detected
+    correction: np.ndarray  # r - b_f while detected, else 0
+    armed: np.ndarray  # bool
+    state: np.ndarray  # (STATE_SIZE, steps): the detector state after sample k
+
+    @property
+    def baseline(self) -> np.ndarray:
+        """b(k), the baseline after sample k."""
+        return self.state[0]
+
+    @property
+    def settling(self) -> np.ndarray:
+        """m_y(k), the smoothed lag of the measurement's settling test."""
+        return self.state[12]
+
+
+def replay(det: DetectorDesign, r: np.ndarray, y_meas: np.ndarray, y_ref: np.ndarray) -> Replay:
+    """The detector of the controller step run over recorded r(k), y(k), y_ref(k) from its initial
+    state. The same CasADi expressions as the step, so the same doubles in the same order."""
     r = np.asarray(r, dtype=float)
     if len(r) == 0:
-        return np.zeros(0, dtype=int), np.zeros(0), np.zeros(0, dtype=bool)
-    run = _replay_function(len(r))
-    _, rows = run(np.zeros(STATE_SIZE), r[None, :], np.asarray(y_ref, dtype=float)[None, :], det.parameters())
+        return Replay(np.zeros(0, dtype=int), np.zeros(0), np.zeros(0, dtype=bool), np.zeros((STATE_SIZE, 0)))
+    run = _replay_function(len(r), det.arming == "evidence")
+    row = lambda v: np.asarray(v, dtype=float)[None, :]  # noqa: E731
+    states, rows = run(np.zeros(STATE_SIZE), r[None, :], row(y_meas), row(y_ref), det.parameters())
     rows = rows.full()
-    return rows[0].astype(int), rows[1], rows[2].astype(bool)
+    return Replay(rows[0].astype(int), rows[1], rows[2].astype(bool), states.full())

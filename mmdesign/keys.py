@@ -330,13 +330,23 @@ DETECTOR = (
         default_doc="`1e-6`"),
     Key("forgetting", "number in (0, 1]", "lambda of the baseline b(k) = b(k-1) + lambda (r(k) - b(k-1))",
         _num(exclusiveMinimum=0, maximum=1), default=0.02, symbol="lambda"),
-    Key("settle", "integer >= 0", "samples with detection inhibited after k = 0 and after each reference change",
-        _int(0, MAX_STEPS), default=150),
+    Key("settle", "integer >= 0", "`arming: fixed`: samples with detection inhibited after k = 0 and after each "
+        "reference change; `arming: evidence`: settled samples in a row that arm it", _int(0, MAX_STEPS), default=150),
+    Key("arming", "`fixed` or `evidence`", "when detection is armed after a reference change: after a fixed count, "
+        "or on the evidence of the measurement's settling, the baseline following the residual until then (latched "
+        "until the next change; "
+        "docs/method.md, \"Detection on the real plant\")", _enum(("evidence", "fixed")), default="fixed",
+        default_doc="`fixed`"),
+    Key("plants", "integer 0 to 1000", "plants drawn from `plant.uncertainty` (seeds 20000, 20001, ...) that the "
+        "calibration runs on besides the spec's own plant and, when this is > 0, the 2^p corners of the declared box "
+        "(p <= 5 uncertain parameters), so that the false-alarm rate holds over the declared set; ignored without "
+        "`plant.uncertainty`", _int(0, 1000), default=16),
     Key("rearm", "integer >= 1", "consecutive samples with \\|r - baseline\\| < nu that end a detection (the fault "
         "is gone)", _int(1, MAX_STEPS), default=30),
     Key("noise_std", "number >= 0", "measurement noise of the calibration runs", _num(minimum=0),
         default_doc="the largest `noise_std` of the scenarios"),
-    Key("seeds", "integer 1 to 100", "calibration runs per scenario (noise seeds)", _int(1, 100), default=3),
+    Key("seeds", "integer 1 to 100", "calibration runs per scenario (noise seeds) on the spec's plant; one per "
+        "scenario on each drawn plant", _int(1, 100), default=3),
     Key("reference_tolerance", "number >= 0, output units", "a change of the reference by more than this from one "
         "sample to the next is a reference change (restarts `settle`); set it above the dither or quantisation of a "
         "reference, or a dithered reference inhibits detection forever. The C compares \\|y_c(k) - y_c(k-1)\\| "
@@ -516,7 +526,7 @@ UNITS = (
 )
 
 CAMPAIGN_FIGURES = ("rms", "rms_settled", "peak", "detection_delay", "false_alarm", "f_hat_rms", "switches",
-                    "saturated_share")  # the figures a tolerance may bound (mmdesign.campaign_spec.TOLERABLE)
+                    "saturated_share", "rms_after")  # the figures a tolerance may bound (mmdesign.campaign_spec.TOLERABLE)
 
 CAMPAIGN = (
     Key("scenarios", "list", "the campaign's scenarios, in the form of `scenarios` (with `description` and "
@@ -532,6 +542,9 @@ CAMPAIGN = (
         f"({', '.join(f'`{m}`' for m in CAMPAIGN_FIGURES)}); `summary.md` gives the probability of meeting each "
         "and all", {"type": "object", "minProperties": 1, "propertyNames": {"enum": list(CAMPAIGN_FIGURES)},
                     "additionalProperties": _num(minimum=0)}, default_doc="none"),
+    Key("window", "integer in [1, `MAX_STEPS`]", "samples from the sensor fault's (or the disturbance's) start "
+        "that `rms_after` covers (the RMS of y - y_c after the fault; NaN in a scenario with neither)",
+        _int(1, MAX_STEPS), default_doc="to the end of the run"),
 )
 
 _RESERVED = sorted(C_KEYWORDS | set(keyword.kwlist))

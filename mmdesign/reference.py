@@ -108,8 +108,7 @@ class StateLayout:
 
     @property
     def det(self) -> int:
-        """Detector: b, b_s, b_frozen, g+, g-, engaged, re-arm count, samples since a reference
-        change, previous reference, held compensation (10 entries from here)."""
+        """Detector: its STATE_SIZE entries from here (mmdesign.detector)."""
         return self.u_prev + 4 + 2 * self.Nm
 
     @property
@@ -261,7 +260,7 @@ def _controller(d: Design, manual: bool) -> ca.Function:
     #    y(k) without (0), y(k) - F (f-hat(k) - b_s) while the detector reports a fault (2, gated); the
     #    detector waits for a measurement
     q = s[lay.det:lay.det + STATE_SIZE]
-    det_next, detected, comp = step_detector(d.detector, q, f_hat, yc)
+    det_next, detected, comp = step_detector(d.detector, q, f_hat, y, yc)
     det_next = ca.if_else(y_ok, det_next, q)
     detected = ca.if_else(y_ok, detected, q[5])
     comp = ca.if_else(y_ok, comp, q[9])

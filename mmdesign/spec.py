@@ -86,6 +86,8 @@ class DetectorSpec:
     noise_std: float | None = None  # measurement noise for the calibration (default: the scenarios')
     seeds: int = 3  # fault-free calibration runs per scenario
     reference_tolerance: float = 0.0  # output units: a reference change larger than this restarts `settle`
+    arming: str = "fixed"  # 'fixed': settle samples after a change; 'evidence': settle settled samples
+    plants: int = 16  # plants drawn from plant.uncertainty for the calibration (when it is declared)
 
 
 @dataclass(frozen=True)
@@ -451,6 +453,10 @@ def _read_detector(ck: Checker) -> DetectorSpec | None:
     if "reference_tolerance" in sec:
         kw["reference_tolerance"] = ck.number(p + ("reference_tolerance",), low=0.0,
                                               what="a reference change tolerance >= 0 (output units)")
+    if "arming" in sec:
+        kw["arming"] = _read_choice(ck, p + ("arming",), ("evidence", "fixed"), "fixed")
+    if "plants" in sec:
+        kw["plants"] = ck.integer(p + ("plants",), low=0, high=1000, what="0 to 1000 drawn calibration plants")
     if any(v is None for v in kw.values()):
         return None
     return DetectorSpec(**kw)

@@ -210,6 +210,22 @@ def with_parameters(plant: NonlinearPlantSpec, drawn: dict[str, float]) -> Nonli
     return dataclasses.replace(plant, parameters=parameter_values(plant, drawn))
 
 
+MAX_VERTEX_PARAMETERS = 5  # vertices() gives the 2^p corners of the box up to this many parameters
+
+
+def vertices(plant: NonlinearPlantSpec) -> list[dict[str, float]]:
+    """The corners of the box of the declared bounds (a uniform's low and high, a normal's clip or
+    mean +- 4 std), every combination, the first parameter varying slowest; none beyond
+    :data:`MAX_VERTEX_PARAMETERS` uncertain parameters (2^p would be too many runs)."""
+    import itertools
+
+    unc = plant.uncertainty
+    if not unc or len(unc) > MAX_VERTEX_PARAMETERS:
+        return []
+    return [{name: float(v) for (name, _), v in zip(unc, corner)}
+            for corner in itertools.product(*[dist.bounds for _, dist in unc])]
+
+
 def draw_plant(plant: NonlinearPlantSpec, seed: int | np.random.Generator) -> tuple[NonlinearPlantSpec, dict[str, float]]:
     """A plant drawn from ``plant.uncertainty``: (the drawn plant section, the drawn values).
 

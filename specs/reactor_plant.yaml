@@ -90,10 +90,13 @@ activation:
 fault: {F: 1.0}
 # Gated compensation (docs/method.md): the identified model's error (about 0.4 K at the hold) would
 # otherwise be compensated as if it were a sensor fault. The detector's drift and threshold are
-# calibrated at design time on fault-free runs against the plant: section below, at 0.05 K noise.
+# calibrated on fault-free runs against the plant: section above and 16 plants drawn from its
+# uncertainty, at 0.05 K noise; it arms on evidence: after each reference change, once the fault
+# estimate and the measurement have been settled for 20 samples in a row (docs/method.md).
 compensation: gated
-detector: {false_alarm_rate: 1.0e-6, forgetting: 0.02, settle: 150, rearm: 30, noise_std: 0.05, seeds: 3,
-           reference_tolerance: 0.01}   # K: a reference that moves less per sample is not a new reference
+detector: {false_alarm_rate: 1.0e-6, forgetting: 0.02, settle: 20, rearm: 30, noise_std: 0.05, seeds: 3,
+           reference_tolerance: 0.01,   # K: a reference that moves less per sample is not a new reference
+           arming: evidence, plants: 16}
 observer: {decay_rate: max}       # the largest certified: it depends on the identified poles
 controller:
   # LQ weights: K^-2 on the states, (K s)^-2 on the integral state
@@ -125,6 +128,8 @@ scenarios:
 campaign:
   phases: {heating: 0, hold: 150, cooling: 600}
   tolerances: {rms_settled: 0.5, peak: 1.5, detection_delay: 60, false_alarm: 0}   # K, K, samples, onsets
+  settle: 150               # samples after k = 0 and each reference change left out of rms_settled and peak
+  window: 120               # samples (4 h) of rms_after from the fault's start
   scenarios:
     - name: no_fault
       description: no fault
@@ -142,6 +147,12 @@ campaign:
       steps: 1000
       reference: [[0, 35.0], [630, 34.0], [660, 33.0], [690, 32.0], [720, 31.0], [750, 30.0], [780, 29.0], [810, 28.0], [840, 27.0], [870, 26.0], [900, 25.0]]
       fault: {shape: ramp, start: 300, magnitude: 3.0, duration: 120}
+      noise_std: 0.05
+    - name: slow_drift
+      description: sensor drift of 1 K/h from k = 300 (to +3 K in 3 h)
+      steps: 1000
+      reference: [[0, 35.0], [630, 34.0], [660, 33.0], [690, 32.0], [720, 31.0], [750, 30.0], [780, 29.0], [810, 28.0], [840, 27.0], [870, 26.0], [900, 25.0]]
+      fault: {shape: ramp, start: 300, magnitude: 3.0, duration: 90}
       noise_std: 0.05
     - name: intermittent
       description: +3 K sensor fault, 1 h on / 1 h off, k = 300 to 600

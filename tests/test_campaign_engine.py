@@ -24,7 +24,7 @@ from .conftest import SPECS, run_cli
 
 COLUMNS_FIXED = ["run", "scenario", "mode", "seed"]
 FIGURES = ["rms", "rms_settled", "peak", "detected", "detection_delay", "false_alarm", "f_hat_rms", "switches",
-           "saturated_share", "dominant_share"]
+           "saturated_share", "dominant_share", "rms_after"]
 
 
 @pytest.fixture(scope="module")
@@ -33,8 +33,9 @@ def reactor_job(gated_reactor):
     spec = d.spec
     src = loop_sources(d, nonlinear_plant_functions(spec.plant))
     return Job(src, tuple(spec.campaign.scenarios), ("off", "always", "gated"), 11, spec.sampling_time, 1,
-               spec.detector.settle, spec.plant, tuple(spec.plant.x0), centers=tuple(d.mm.centers),
-               u_initial=spec.controller.u_initial)
+               spec.campaign.settle if spec.campaign.settle is not None else spec.detector.settle, spec.plant,
+               tuple(spec.plant.x0), centers=tuple(d.mm.centers), u_initial=spec.controller.u_initial,
+               window=spec.campaign.window)  # as the command makes it
 
 
 def _text(rows):
@@ -45,8 +46,10 @@ def _text(rows):
 @pytest.mark.slow
 def test_compiled_loop_is_the_reference_loop_on_a_drawn_plant(gated_reactor, reactor_job):
     """The generated C with the CasADi RK4 plant against reference.simulate with CasADi's own rk
-    integrator on the same drawn plant: the same loop up to rounding."""
+    integrator on the same drawn plant: the same loop up to rounding. The detector arms on evidence
+    (the measurement's settling): the compiled loop runs the same detector as the reference."""
     d, _ = gated_reactor
+    assert d.detector.arming == "evidence"
     job = dataclasses.replace(reactor_job, substeps=2)
     dr = draw(job, 4)
     assert dr.values and set(dr.values) == {"hA_i0", "A_o", "Qr_ref"}
@@ -130,6 +133,10 @@ def test_figures_of_a_known_run():
     assert m["rms"] == pytest.approx(0.5) and m["rms_settled"] == pytest.approx(0.5) and m["peak"] == 0.5
     assert m["detected"] == 1 and m["detection_delay"] == 5 and m["false_alarm"] == 1
     assert m["f_hat_rms"] == 0 and m["switches"] == 4 and m["saturated_share"] == pytest.approx(2 / steps)
+    assert m["rms_after"] == pytest.approx(0.5)  # from the fault's start to the end
+    rows[20:25, c["y_true"]] += 1.5  # 2 K off for the 5 samples after the fault, 0.5 K later
+    assert metrics(rows, 0, sc, mask, window=5)["rms_after"] == pytest.approx(2.0)
+    assert metrics(rows, 0, sc, mask, window=10)["rms_after"] == pytest.approx(math.sqrt((5 * 4 + 5 * 0.25) / 10))
     assert math.isnan(m["dominant_share"])  # no activation centers given
     rows[:, c["u"]] = 1.0  # u(k-1) = u_initial = 1 for every k: model 0 (center 0) dominates throughout
     m = metrics(rows, 0, sc, mask, centers=(0.0, 5.0), u_initial=1.0)
@@ -139,9 +146,11 @@ def test_figures_of_a_known_run():
     assert m["dominant_share"] == pytest.approx(6 / 30)  # k = 5..9 (on 0, dominant 0) and k = 30 (on 1)
     clean = dataclasses.replace(sc, fault=None)
     m = metrics(rows, 0, clean, mask)
-    assert math.isnan(m["detection_delay"]) and m["false_alarm"] == 3
+    assert math.isnan(m["detection_delay"]) and m["false_alarm"] == 3 and math.isnan(m["rms_after"])
+    disturbed = dataclasses.replace(clean, disturbance=FaultSignal("step", 30, -1.0))
+    assert metrics(rows, 0, disturbed, mask)["rms_after"] == pytest.approx(0.5)  # from the disturbance's start
     m = metrics(rows, 7, sc, mask)  # a diverged run
-    assert math.isnan(m["rms"]) and math.isnan(m["peak"])
+    assert math.isnan(m["rms"]) and math.isnan(m["peak"]) and math.isnan(m["rms_after"])
 
 
 def _run_cli(*args, timeout=900):
@@ -168,7 +177,7 @@ def test_campaign_command_writes_results_summary_and_figures(cli_campaign, react
     with open(out / "results.csv") as fh:
         table = list(csv.reader(fh))
     assert table[0] == COLUMNS_FIXED + ["hA_i0", "A_o", "Qr_ref"] + FIGURES
-    assert len(table) == 1 + 4 * 5 * 2
+    assert len(table) == 1 + 4 * len(reactor_job.scenarios) * 2
     shares = [float(r[table[0].index("dominant_share")]) for r in table[1:]]
     assert all(0.0 <= v <= 1.0 for v in shares) and max(shares) > 0.5  # every run has settled samples
     assert [r[:3] for r in table[1:4]] == [["0", "no_fault", "off"], ["0", "no_fault", "gated"],
@@ -176,6 +185,17 @@ def test_campaign_command_writes_results_summary_and_figures(cli_campaign, react
     summary = (out / "summary.md").read_text()
     assert "Probability of meeting the tolerances" in summary and "| sensor_step | gated |" in summary
     assert "| hA_i0 | uniform on [24, 36] |" in summary and "within" in summary
+    # gated against off on the same runs: one row per scenario, the paired differences from results.csv
+    assert "## Gated against off, run by run" in summary
+    i = {n: j for j, n in enumerate(table[0])}
+    step = {r[2]: r for r in table[1:] if r[0] == "0" and r[1] == "sensor_step"}
+    paired = [ln for ln in summary.splitlines() if ln.startswith("| sensor_step | 4 |")]
+    assert len(paired) == 1
+    runs = {m: [float(r[i["rms_after"]]) for r in table[1:] if r[1] == "sensor_step" and r[2] == m]
+            for m in ("off", "gated")}
+    worst = max(g - o for g, o in zip(runs["gated"], runs["off"]))
+    assert paired[0].rstrip(" |").endswith(f"/ {worst:+.3f}") and float(step["gated"][i["rms_after"]]) < \
+        float(step["off"][i["rms_after"]])
     for png in ("hist_rms_settled.png", "hist_peak.png", "hist_detection_delay.png", "worst_run.png"):
         assert (out / png).stat().st_size > 10_000
     # the rows are the engine's: the same job in this process, gated only, gives the gated rows
@@ -264,7 +284,7 @@ def test_campaign_through_a_scheduler_gives_the_in_process_rows(tmp_path, dask_c
     assert remote.returncode == 0, remote.stderr
     a = (cli_campaign / "results.csv").read_bytes()
     assert a == (tmp_path / "remote" / "results.csv").read_bytes()
-    assert a.count(b"\n") == 1 + 4 * 5 * 2
+    assert a.count(b"\n") == 1 + 4 * 6 * 2  # 4 runs x 6 scenarios x 2 modes
 
 
 @pytest.mark.slow

@@ -85,7 +85,7 @@ def test_calibration_replay_of_the_detector_is_the_closed_loop_detector(gated_re
     d, plant = gated_reactor
     sc = dataclasses.replace(d.spec.scenarios[0], noise_std=0.05, seed=5)
     tr = simulate(d, sc, ftc="gated", plant=plant)
-    detected, _, _ = replay(d.detector, tr.f_hat, tr.y_ref)
+    detected = replay(d.detector, tr.f_hat, tr.y_meas, tr.y_ref).detected
     assert tr.detected.any()
     assert np.array_equal(detected, tr.detected)
 
@@ -97,7 +97,7 @@ def test_cusum_threshold_meets_the_false_alarm_rate_on_gaussian_noise():
     sigma, rate = 1.0, 1e-3
     det = DetectorDesign(0.02, 2.0 * sigma, siegmund_threshold(sigma, rate), 0, 10**9, sigma, sigma, 0.0, rate, 0, 0)
     r = rng.normal(0.0, sigma, 200_000)
-    alarms = int(replay(dataclasses.replace(det, forgetting=1e-12), r, np.zeros_like(r))[0].any())
+    alarms = int(replay(dataclasses.replace(det, forgetting=1e-12), r, np.zeros_like(r), np.zeros_like(r)).detected.any())
     # with the baseline frozen at 0, d = r; count alarms by restarting after each one
     d = r
     gp = gm = 0.0
@@ -126,7 +126,7 @@ def test_gated_detector_on_the_cortex_m4f_matches_the_reference(gated_reactor, t
     import target  # firmware/target.py
 
     d, _ = gated_reactor
-    assert target.reference_ftc(d) == "gated"
+    assert target.reference_ftc(d) == "gated" and d.detector.arming == "evidence"  # the settling test runs too
     sc = d.spec.scenario("noisy")
     py = simulate(d, sc, ftc="gated")
     assert py.detected.any()  # the detection path runs on the target

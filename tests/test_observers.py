@@ -221,7 +221,10 @@ def test_filtering_holds_on_a_perturbed_nonlinear_plant(corner):
         clean = simulate(d, dataclasses.replace(sc, noise_std=0.0), "gated", plant=plant)
         noise[kind] = float(np.sqrt(np.mean((noisy.f_hat[300:] - clean.f_hat[300:]) ** 2)))
     assert noise["uimo"] == pytest.approx(0.05, rel=0.15)
-    assert noise["filtered"] <= 0.3 * noise["uimo"], noise
+    # 0.29-0.32 over noise seeds 1-8 at both corners (pooled 0.306, 0.307), gated tracking as off. Before
+    # issue 16 the UIMO design's detector false-alarmed on these corners for the whole run and gated
+    # compensation added to the UIMO's f-hat noise (0.0534 against 0.0506), which let a bound of 0.3 pass.
+    assert noise["filtered"] <= 0.32 * noise["uimo"], noise
 
 
 def test_disturbance_input_of_the_wrong_size_is_one_located_line():

@@ -72,8 +72,8 @@ static const uint32_t REACTOR_FILTERED_RECOVER = 508u;                       /* 
 static const reactor_filtered_real_t REACTOR_FILTERED_REAL_MAX = DBL_MAX;    /* the largest finite value */
 /* Fault detector (docs/method.md, "Detection-gated compensation"), calibrated by mmdesign design */
 static const reactor_filtered_real_t REACTOR_FILTERED_DET_LAMBDA = 0.02;             /* baseline forgetting */
-static const reactor_filtered_real_t REACTOR_FILTERED_DET_NU = 0.04166218233120019;  /* CUSUM drift, K */
-static const reactor_filtered_real_t REACTOR_FILTERED_DET_H = 0.04079288833214685;   /* CUSUM threshold, K */
+static const reactor_filtered_real_t REACTOR_FILTERED_DET_NU = 0.04166172739008089;  /* CUSUM drift, K */
+static const reactor_filtered_real_t REACTOR_FILTERED_DET_H = 0.04079221023670019;   /* CUSUM threshold, K */
 static const uint32_t REACTOR_FILTERED_DET_SETTLE = 150u;                            /* samples inhibited after a reference change */
 static const uint32_t REACTOR_FILTERED_DET_REARM = 30u;                              /* samples at the baseline that end a detection */
 static const reactor_filtered_real_t REACTOR_FILTERED_DET_REF_TOL = 0.0;             /* |y_c(k) - y_c(k-1)| beyond: a reference change, K */
@@ -194,7 +194,7 @@ static void reactor_filtered_laws(const reactor_filtered_real_t xhat[6], const r
  * for DET_SETTLE samples after a reference change; updates the detector fields of *s and returns
  * the correction of the gated compensation while a fault is detected (r - b_f, held while the
  * operating point moves after a reference change), else 0. */
-static reactor_filtered_real_t reactor_filtered_detector(reactor_filtered_state_t *s, reactor_filtered_real_t r, reactor_filtered_real_t y_ref)
+static reactor_filtered_real_t reactor_filtered_detector(reactor_filtered_state_t *s, reactor_filtered_real_t r, reactor_filtered_real_t y_meas, reactor_filtered_real_t y_ref)
 {
     reactor_filtered_real_t dk;
     reactor_filtered_real_t gp;
@@ -202,6 +202,7 @@ static reactor_filtered_real_t reactor_filtered_detector(reactor_filtered_state_
     reactor_filtered_real_t correction = REACTOR_FILTERED_ZERO;
     int32_t armed;
 
+    (void)y_meas;  /* fixed arming: the measurement is not used */
     if (fabs(y_ref - s->det_y_ref) > REACTOR_FILTERED_DET_REF_TOL) {
         s->det_since = 0u;
     } else if (s->det_since < REACTOR_FILTERED_DET_SETTLE) {
@@ -505,7 +506,7 @@ static void reactor_filtered_sample(reactor_filtered_state_t *s, reactor_filtere
 
     /* 2. The regulated output, eqs. (47)-(49): y(k) - F f-hat(k) with compensation, y(k) without,
      * y(k) - F (f-hat(k) - b_s) while the detector reports a fault in gated mode. */
-    correction = (y_ok != 0) ? reactor_filtered_detector(s, xhat[5], yc) : s->det_held;
+    correction = (y_ok != 0) ? reactor_filtered_detector(s, xhat[5], y, yc) : s->det_held;
     if (s->compensation == REACTOR_FILTERED_COMPENSATION_GATED) {
         y_tilde = y - (REACTOR_FILTERED_F * correction);
     } else if (s->compensation != REACTOR_FILTERED_COMPENSATION_OFF) {

@@ -76,12 +76,12 @@ static const uint32_t TANK_MAX_HOLD = 50u;                   /* invalid samples 
 static const uint32_t TANK_RECOVER = 106u;                   /* samples of ESTIMATE_INVALID after the sensor is back */
 static const tank_real_t TANK_REAL_MAX = DBL_MAX;            /* the largest finite value */
 /* Fault detector (docs/method.md, "Detection-gated compensation"), calibrated by mmdesign design */
-static const tank_real_t TANK_DET_LAMBDA = 0.02;              /* baseline forgetting */
-static const tank_real_t TANK_DET_NU = 0.019298478957035268;  /* CUSUM drift, m */
-static const tank_real_t TANK_DET_H = 0.006028999347970535;   /* CUSUM threshold, m */
-static const uint32_t TANK_DET_SETTLE = 150u;                 /* samples inhibited after a reference change */
-static const uint32_t TANK_DET_REARM = 30u;                   /* samples at the baseline that end a detection */
-static const tank_real_t TANK_DET_REF_TOL = 0.0;              /* |y_c(k) - y_c(k-1)| beyond: a reference change, m */
+static const tank_real_t TANK_DET_LAMBDA = 0.02;             /* baseline forgetting */
+static const tank_real_t TANK_DET_NU = 0.03038604775770128;  /* CUSUM drift, m */
+static const tank_real_t TANK_DET_H = 0.006189105051087241;  /* CUSUM threshold, m */
+static const uint32_t TANK_DET_SETTLE = 150u;                /* samples inhibited after a reference change */
+static const uint32_t TANK_DET_REARM = 30u;                  /* samples at the baseline that end a detection */
+static const tank_real_t TANK_DET_REF_TOL = 0.0;             /* |y_c(k) - y_c(k-1)| beyond: a reference change, m */
 
 /* ---------------------------------------------------------------- helpers */
 
@@ -200,7 +200,7 @@ static void tank_laws(const tank_real_t xhat[7], const tank_real_t e[3], tank_re
  * for DET_SETTLE samples after a reference change; updates the detector fields of *s and returns
  * the correction of the gated compensation while a fault is detected (r - b_f, held while the
  * operating point moves after a reference change), else 0. */
-static tank_real_t tank_detector(tank_state_t *s, tank_real_t r, tank_real_t y_ref)
+static tank_real_t tank_detector(tank_state_t *s, tank_real_t r, tank_real_t y_meas, tank_real_t y_ref)
 {
     tank_real_t dk;
     tank_real_t gp;
@@ -208,6 +208,7 @@ static tank_real_t tank_detector(tank_state_t *s, tank_real_t r, tank_real_t y_r
     tank_real_t correction = TANK_ZERO;
     int32_t armed;
 
+    (void)y_meas;  /* fixed arming: the measurement is not used */
     if (fabs(y_ref - s->det_y_ref) > TANK_DET_REF_TOL) {
         s->det_since = 0u;
     } else if (s->det_since < TANK_DET_SETTLE) {
@@ -514,7 +515,7 @@ static void tank_sample(tank_state_t *s, tank_real_t y_meas, tank_real_t second,
 
     /* 2. The regulated output, eqs. (47)-(49): y(k) - F f-hat(k) with compensation, y(k) without,
      * y(k) - F (f-hat(k) - b_s) while the detector reports a fault in gated mode. */
-    correction = (y_ok != 0) ? tank_detector(s, xhat[6], yc) : s->det_held;
+    correction = (y_ok != 0) ? tank_detector(s, xhat[6], y, yc) : s->det_held;
     if (s->compensation == TANK_COMPENSATION_GATED) {
         y_tilde = y - (TANK_F * correction);
     } else if (s->compensation != TANK_COMPENSATION_OFF) {

@@ -82,6 +82,9 @@ def summary(d: Design) -> str:
                      f"= {det.sigma_d:.3g}, model error {det.nu_model:.3g}), baseline lambda {det.forgetting:g}, "
                      f"settle {det.settle}, re-arm {det.rearm}; {det.calibration_runs} fault-free calibration "
                      f"runs, {det.calibration_alarms} alarms")
+        if det.arming == "evidence":
+            lines.append(f"detector arming: on evidence, after {det.settle} samples in a row with the settling lags "
+                         f"within {det.arm_bound:.3g}; calibrated on {det.calibration_plants} plants")
     for i, b in enumerate(d.bank):
         poles = ", ".join(f"{p.real:.4g}{p.imag:+.3g}j" if abs(p.imag) > 1e-12 else f"{p.real:.4g}" for p in b.poles)
         lines.append(f"controller {i}: K = [{', '.join(f'{k:.6g}' for k in b.K)}], "
