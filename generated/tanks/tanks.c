@@ -84,8 +84,8 @@ static const uint32_t TANKS_RECOVER = 69u;                   /* samples of ESTIM
 static const tanks_real_t TANKS_REAL_MAX = DBL_MAX;          /* the largest finite value */
 /* Fault detector (docs/method.md, "Detection-gated compensation"), calibrated by mmdesign design */
 static const tanks_real_t TANKS_DET_LAMBDA = 0.02;              /* baseline forgetting */
-static const tanks_real_t TANKS_DET_NU = 0.006301415302590647;  /* CUSUM drift, m */
-static const tanks_real_t TANKS_DET_H = 0.006071695068070861;   /* CUSUM threshold, m */
+static const tanks_real_t TANKS_DET_NU = 0.010541901552091254;  /* CUSUM drift, m */
+static const tanks_real_t TANKS_DET_H = 0.006198220622830978;   /* CUSUM threshold, m */
 static const uint32_t TANKS_DET_SETTLE = 150u;                  /* samples inhibited after a reference change */
 static const uint32_t TANKS_DET_REARM = 30u;                    /* samples at the baseline that end a detection */
 static const tanks_real_t TANKS_DET_REF_TOL = 0.0;              /* |y_c(k) - y_c(k-1)| beyond: a reference change, m */
@@ -207,7 +207,7 @@ static void tanks_laws(const tanks_real_t xhat[7], const tanks_real_t e[3], tank
  * for DET_SETTLE samples after a reference change; updates the detector fields of *s and returns
  * the correction of the gated compensation while a fault is detected (r - b_f, held while the
  * operating point moves after a reference change), else 0. */
-static tanks_real_t tanks_detector(tanks_state_t *s, tanks_real_t r, tanks_real_t y_ref)
+static tanks_real_t tanks_detector(tanks_state_t *s, tanks_real_t r, tanks_real_t y_meas, tanks_real_t y_ref)
 {
     tanks_real_t dk;
     tanks_real_t gp;
@@ -215,6 +215,7 @@ static tanks_real_t tanks_detector(tanks_state_t *s, tanks_real_t r, tanks_real_
     tanks_real_t correction = TANKS_ZERO;
     int32_t armed;
 
+    (void)y_meas;  /* fixed arming: the measurement is not used */
     if (fabs(y_ref - s->det_y_ref) > TANKS_DET_REF_TOL) {
         s->det_since = 0u;
     } else if (s->det_since < TANKS_DET_SETTLE) {
@@ -524,7 +525,7 @@ static void tanks_sample(tanks_state_t *s, tanks_real_t y_meas, tanks_real_t sec
 
     /* 2. The regulated output, eqs. (47)-(49): y(k) - F f-hat(k) with compensation, y(k) without,
      * y(k) - F (f-hat(k) - b_s) while the detector reports a fault in gated mode. */
-    correction = (y_ok != 0) ? tanks_detector(s, xhat[6], yc) : s->det_held;
+    correction = (y_ok != 0) ? tanks_detector(s, xhat[6], y, yc) : s->det_held;
     if (s->compensation == TANKS_COMPENSATION_GATED) {
         y_tilde = y - (TANKS_F * correction);
     } else if (s->compensation != TANKS_COMPENSATION_OFF) {
