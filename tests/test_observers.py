@@ -202,7 +202,8 @@ def test_the_gated_detector_of_the_filtered_observer_has_a_lower_threshold():
 def test_filtering_holds_on_a_perturbed_nonlinear_plant(corner):
     """The plant is not the model: reactor_identified against its first-principles plant at two corners of
     its declared uncertainty (+-20% heat transfer, reaction heat 10 or 25 W). The noise that reaches f-hat
-    (the difference of runs with and without 0.05 K noise, same plant) stays below 0.3 of the UIMO's."""
+    (the difference of runs with and without 0.05 K noise, same plant) stays below the design's certified
+    noise gain (computed on the model) times the UIMO's, which passes all of the noise."""
     from mmdesign.pipeline import design
     from mmdesign.plant import NonlinearPlant
     from mmdesign.reference import simulate
@@ -214,17 +215,18 @@ def test_filtering_holds_on_a_perturbed_nonlinear_plant(corner):
     values = {k: (v if k == "Qr_ref" else base[k] * v) for k, v in corner.items()}
     plant = NonlinearPlant(with_parameters(spec.plant, values), spec.sampling_time)
     sc = dataclasses.replace(spec.scenarios[0], fault=None, steps=1500)
-    noise = {}
+    noise, gain = {}, None
     for kind in ("uimo", "filtered"):
         d = design(_with_kind(spec, kind))
         noisy = simulate(d, dataclasses.replace(sc, noise_std=0.05, seed=4), "gated", plant=plant)
         clean = simulate(d, dataclasses.replace(sc, noise_std=0.0), "gated", plant=plant)
         noise[kind] = float(np.sqrt(np.mean((noisy.f_hat[300:] - clean.f_hat[300:]) ** 2)))
+        gain = d.certificate.noise_gain if kind == "filtered" else gain
     assert noise["uimo"] == pytest.approx(0.05, rel=0.15)
-    # 0.29-0.32 over noise seeds 1-8 at both corners (pooled 0.306, 0.307), gated tracking as off. Before
-    # issue 16 the UIMO design's detector false-alarmed on these corners for the whole run and gated
-    # compensation added to the UIMO's f-hat noise (0.0534 against 0.0506), which let a bound of 0.3 pass.
-    assert noise["filtered"] <= 0.32 * noise["uimo"], noise
+    # measured 0.302 and 0.305 of the UIMO's at the two corners against the certified 0.321 of
+    # reactor_identified's filtered design (the 0.3 of reactor.yaml's acceptance is another design's figure)
+    assert gain is not None and gain < 0.35
+    assert noise["filtered"] <= gain * noise["uimo"], (noise, gain)
 
 
 def test_disturbance_input_of_the_wrong_size_is_one_located_line():
