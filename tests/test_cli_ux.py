@@ -152,6 +152,7 @@ def test_design_refuses_a_gated_spec_whose_detector_cannot_see_its_own_faults(tm
     assert json.loads((tmp_path / "out" / "design.json").read_text())["detector"]["nu"] > 1.5
 
 
+@pytest.mark.slow  # its fixtures design the gated reactor and the tank, calibrated over drawn plants and corners
 def test_the_detector_of_the_shipped_gated_spec_and_of_the_tank_sees_their_faults(gated_reactor, tanks_design):
     from mmdesign.detectability import undetected
 

@@ -4,7 +4,6 @@ y_i = y0 + C (x - x0), through spec, model, design, reference, C, verify, PIL, l
 from __future__ import annotations
 
 import dataclasses
-import subprocess
 import sys
 
 import numpy as np
@@ -54,9 +53,11 @@ def test_bad_operating_points_are_one_located_line(point, message):
 
 
 def test_bad_operating_point_exits_2_through_the_cli(tmp_path):
+    from .conftest import run_cli
+
     path = tmp_path / "s.yaml"
     path.write_text(_with_point("operating_point: {u: 0.8, x: [1.0]}"))
-    r = subprocess.run([sys.executable, "-m", "mmdesign", "check", str(path)], capture_output=True, text=True)
+    r = run_cli("check", path)
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and "Traceback" not in r.stderr, r.stderr
 
 
