@@ -32,7 +32,7 @@ import casadi as ca
 import numpy as np
 
 from ..errors import ModelRefused
-from ..model import activation_values, multimodel_step, simulate_multimodel
+from ..model import OperatingPoint, PartialModel, activation_values, multimodel_step, simulate_multimodel
 from .record import Record
 from .settings import IdentificationSpec
 
@@ -189,10 +189,11 @@ class FittedModel:
 
     @property
     def offsets(self) -> tuple[np.ndarray, float]:
-        """(a, c0) of x(k+1) = A x + B u + a, y = C x + c0: a = -B u0, c0 = y0 (x0 = 0)."""
-        if self.point is None:
-            return np.zeros(len(self.A)), 0.0
-        return -self.B * self.point[0], float(self.point[1])
+        """(a, c0) of x(k+1) = A x + B u + a, y = C x + c0: the affine terms of :class:`PartialModel` at
+        the operating point (u0, x0 = 0, y0)."""
+        op = None if self.point is None else OperatingPoint(self.point[0], np.zeros(len(self.A)), self.point[1])
+        m = PartialModel(self.A, self.B, self.C, operating_point=op)
+        return m.a, m.c0
 
     @property
     def finite(self) -> bool:
