@@ -116,7 +116,8 @@ def run(args: Any, load_plant_spec, make_design=None) -> int:
     else:
         plant_text = "The plant is the design's own multimodel, compiled with the generated controller."
     faulted = frozenset(sc.name for sc in scenarios if sc.fault is not None)
-    from .campaign_engine import after_start, settled_mask
+    from .campaign_engine import after_start
+    from .switching import settled_mask
 
     unsettled = frozenset(sc.name for sc in scenarios if not settled_mask(sc.reference_signal(), settle).any())
     ctx = Context(spec.name, args.runs, int(args.seed), modes, tuple((sc.name, getattr(sc, "description", "") or "")

@@ -43,7 +43,7 @@ from .campaign_loop import COLUMNS, LoopSources, load
 from .model import initial_plant_state
 from .reference import MODES, STATUS_SATURATED
 from .spec import FaultSignal, Scenario
-from .switching import dominant_share
+from .switching import dominant_share, settled_mask
 
 METRICS = ("rms", "rms_settled", "peak", "detected", "detection_delay", "false_alarm", "f_hat_rms", "switches",
             "saturated_share", "dominant_share", "rms_after")  # results.csv's figures: extended at the end, never reordered
@@ -115,14 +115,6 @@ def initial_state(job: Job, sc: Scenario) -> np.ndarray:
     if job.models:
         return initial_plant_state(job.models, sc.x0)
     return np.concatenate(sc.x0) if sc.x0 is not None else np.zeros(job.sources.n_states)
-
-
-def settled_mask(y_ref: np.ndarray, settle: int) -> np.ndarray:
-    """Samples at least ``settle`` after k = 0 and after the last change of the reference."""
-    k = np.arange(len(y_ref))
-    change = np.concatenate([[True], y_ref[1:] != y_ref[:-1]])
-    last = np.maximum.accumulate(np.where(change, k, 0))
-    return (k - last) >= settle
 
 
 def _rms(x: np.ndarray) -> float:

@@ -32,10 +32,10 @@ def settled_mask(y_ref: np.ndarray, settle: int) -> np.ndarray:
     """True on the samples at least ``settle`` samples after the last change of the reference (and
     after k = 0): the windows where the loop has settled on a constant reference."""
     y_ref = np.asarray(y_ref, dtype=float)
-    since = np.zeros(len(y_ref), dtype=int)
-    for k in range(1, len(y_ref)):
-        since[k] = 0 if y_ref[k] != y_ref[k - 1] else since[k - 1] + 1
-    return since >= settle
+    k = np.arange(len(y_ref))
+    change = np.concatenate([[True], y_ref[1:] != y_ref[:-1]])
+    last = np.maximum.accumulate(np.where(change, k, 0))
+    return (k - last) >= settle
 
 
 @dataclass(frozen=True)

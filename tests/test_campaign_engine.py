@@ -12,10 +12,10 @@ import sys
 import numpy as np
 import pytest
 
-from mmdesign.campaign_engine import (METRICS, Job, check_substeps, draw, execute, metrics, run_one,
-                                      settled_mask)
+from mmdesign.campaign_engine import METRICS, Job, check_substeps, draw, execute, metrics, run_one
 from mmdesign.campaign_loop import COLUMNS, loop_sources, multimodel_plant_functions, nonlinear_plant_functions
 from mmdesign.plant import IntegratorSpec, NonlinearPlant
+from mmdesign.switching import settled_mask
 from mmdesign.reference import simulate
 from mmdesign.spec import FaultSignal, Scenario
 from mmdesign.uncertainty import with_parameters
