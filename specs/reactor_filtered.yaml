@@ -34,8 +34,11 @@ fault: {F: 1.0}
 # (docs/method.md, "Observer kinds"; docs/observers.md for other settings)
 observer: {decay_rate: 0.009, kind: filtered, fault_variation: 0.15}
 controller:
-  # LQ weights: K^-2 on the states, (K s)^-2 on the integral state
-  Q: [{state: 0.01, integral: 1.0e-6}, {state: 0.01, integral: 1.0e-6}, {state: 0.01, integral: 1.0e-6}]
+  # LQ weights: K^-2 on the states, (K s)^-2 on the integral state. Controller 1, applied on the
+  # heating ramp and the hold, has 2.5 times the integral weight, as in specs/reactor.yaml: with the
+  # same weight its loop lags the ramp and recovers from the fault more slowly than controller 0, which
+  # the locked-in supervisor applied everywhere (docs/campaign.md, "Supervisor: before and after")
+  Q: [{state: 0.01, integral: 1.0e-6}, {state: 0.01, integral: 2.5e-6}, {state: 0.01, integral: 1.0e-6}]
   R: 0.1                   # W^-2: gentle enough that the activation path u(k-1) -> y(k) stays stable
   u_min: 0.0                # W
   u_max: 250.0              # W
