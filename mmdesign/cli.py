@@ -16,12 +16,16 @@ from pathlib import Path
 from .errors import MmdesignError, UsageError
 
 
-def _spec(path: str, precision: str | None = None):
+def _spec(path: str, precision: str | None = None, siso: str | None = None):
+    """The spec at ``path``; ``siso`` names what the verb does, which a MIMO spec does not have yet
+    (refused, exit 3: mmdesign.spec.require_siso)."""
     import dataclasses
 
-    from .spec import load_spec
+    from .spec import load_spec, require_siso
 
     spec = load_spec(path)
+    if siso is not None:
+        require_siso(spec, siso)
     return dataclasses.replace(spec, precision=precision) if precision else spec
 
 
@@ -85,7 +89,12 @@ def cmd_design(args: argparse.Namespace) -> int:
     with atomic_file(target) as tmp:
         tmp.write_text(design_json(d))
     print(summary(d))
-    if spec.scenarios:
+    if spec.scenarios and not spec.is_siso:
+        from .reference_mimo import simulate_mimo
+
+        _print_applied(d, {sc.name: simulate_mimo(d, sc, ftc=spec.compensation).active for sc in spec.scenarios},
+                       spec.compensation, args.spec)
+    elif spec.scenarios:
         from .reference import simulate
 
         _print_applied(d, {sc.name: simulate(d, sc, ftc=spec.compensation).active for sc in spec.scenarios},
@@ -111,8 +120,15 @@ def _print_applied(d, actives: dict, mode: str, spec_path: str, shown: tuple[str
         label = d.spec.partial_models[i].label(i)
         print(f"warning: controller {i} ({label}) is never applied in any scenario of {spec_path} "
               f"({', '.join(every.runs)}; compensation {mode}): the operating point never reaches its zone "
-              f"(center {d.mm.centers[i]:g}{unit}) or the {sup.criterion} rule never "
+              f"(center {_center(d.mm.centers[i])}{unit}) or the {sup.criterion} rule never "
               "selects it", file=sys.stderr)
+
+
+def _center(c) -> str:
+    """An activation center: a number, or a point of R^m as [c_1, ..., c_m] (MIMO)."""
+    import numpy as np
+
+    return f"{c:g}" if np.ndim(c) == 0 else "[" + ", ".join(f"{x:g}" for x in c) + "]"
 
 
 def _scenario(spec, name: str | None):
@@ -141,6 +157,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     spec = _spec(args.spec)
     scenario = _scenario(spec, args.scenario)
     mode = _mode(args, spec)
+    if not spec.is_siso:
+        return _simulate_mimo(args, spec, scenario, mode)
     d = _design(_gated_spec(spec, mode), args)
     if mode == "gated" and d.detector is None:
         raise UsageError(f"--compensation gated: the design in {args.design} has no detector (its spec is not "
@@ -166,6 +184,36 @@ def cmd_simulate(args: argparse.Namespace) -> int:
                      labels=(f"compensation {mode}", f"compensation {other_mode}"), spec=spec)
             tmp.with_suffix(".png").replace(tmp)
         print(f"wrote {args.plot}")
+    return 0
+
+
+def _simulate_mimo(args: argparse.Namespace, spec, scenario, mode: str) -> int:
+    """``simulate`` of a MIMO spec: the Python reference (mmdesign.reference_mimo) into the CSV; the C
+    backend, a plant: section and the plot are refused (issue 19)."""
+    import csv
+
+    from .outputs import atomic_file
+    from .reference_mimo import simulate_mimo
+    from .spec import require_siso
+
+    if args.backend != "python":
+        require_siso(spec, "MIMO C generation (simulate --backend c)")
+    if getattr(args, "plant", None):
+        require_siso(spec, "a MIMO closed loop against a plant: section (simulate --plant)")
+    if args.plot:
+        require_siso(spec, "the plot of a MIMO run (simulate --plot)")
+    if mode == "gated":
+        require_siso(spec, "MIMO gated compensation (the detector)")
+    run = simulate_mimo(_design(spec, args), scenario, ftc=mode)
+    cols = run.columns()
+    with atomic_file(Path(args.out)) as tmp:
+        with open(tmp, "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(cols)
+            for r in range(run.steps):
+                w.writerow([int(v[r]) if name in ("k", "active") else repr(float(v[r])) for name, v in cols.items()])
+    print(f"wrote {args.out} ({scenario.steps} samples, backend python, compensation {mode}"
+          + (" (the spec's)" if mode == spec.compensation else "") + ")")
     return 0
 
 
@@ -226,7 +274,7 @@ def _with_prefix(spec, prefix: str):
 def cmd_generate(args: argparse.Namespace) -> int:
     from .pipeline import generate
 
-    spec = _spec(args.spec, args.precision)
+    spec = _spec(args.spec, args.precision, siso="MIMO C generation")
     out = _out_dir(args, spec)
     if args.prefix is not None:
         spec = _with_prefix(spec, args.prefix)
@@ -239,7 +287,7 @@ def cmd_generate(args: argparse.Namespace) -> int:
 def cmd_fmu(args: argparse.Namespace) -> int:
     from .fmu import export_fmu
 
-    spec = _spec(args.spec, args.precision)
+    spec = _spec(args.spec, args.precision, siso="MIMO C generation (the FMU)")
     out = Path(args.out) if args.out else Path("generated") / spec.name / f"{spec.name}.fmu"
     print(export_fmu(_design(spec), out, fmi=args.fmi))
     return 0
@@ -248,7 +296,7 @@ def cmd_fmu(args: argparse.Namespace) -> int:
 def cmd_verify(args: argparse.Namespace) -> int:
     from .verify import verify_spec
 
-    spec = _spec(args.spec, args.precision)
+    spec = _spec(args.spec, args.precision, siso="MIMO C generation (verify)")
     report = verify_spec(_design(spec, args), plant=_plant(args, spec))
     print(report.text())
     if args.junit:
@@ -281,6 +329,8 @@ def cmd_campaign(args: argparse.Namespace) -> int:
 
     from .outputs import check_output_dir, check_output_file
 
+    for path in args.spec:  # the campaign's loop is the generated C
+        _spec(path, siso="a MIMO campaign (it runs the generated C)")
     if args.runs is not None:  # the Monte Carlo campaign: --out is a folder
         from .campaign_command import run
 
@@ -368,7 +418,7 @@ def cmd_report(args: argparse.Namespace) -> int:
     from .outputs import atomic_file
     from .report import render_report
 
-    spec = _spec(args.spec)
+    spec = _spec(args.spec, siso="MIMO C generation (the design report)")
     out = Path(args.out) if args.out else Path("generated") / spec.name / "report.html"
     html = render_report(_design(spec, args), firmware=Path(args.firmware) if args.firmware else None)
     with atomic_file(out) as tmp:
@@ -406,7 +456,7 @@ def cmd_identify(args: argparse.Namespace) -> int:
     from .identify.report import report as fit_report
     from .outputs import atomic_file
 
-    spec = _spec(args.spec)
+    spec = _spec(args.spec, siso="MIMO identification")
 
     def plot(ident, note: str = "") -> None:
         with atomic_file(Path(args.plot)) as tmp:
@@ -449,7 +499,7 @@ def cmd_linearize(args: argparse.Namespace) -> int:
     from .linearize import linearize_spec, report
     from .outputs import atomic_file
 
-    spec = _spec(args.spec)
+    spec = _spec(args.spec, siso="MIMO linearisation")
     try:
         with captured(args.verbose) as solver:
             new, models = linearize_spec(spec, Path(args.spec).read_text(encoding="utf-8"), args.max_offset,

@@ -17,7 +17,7 @@ from .design import Design
 from .design.lq import law_offset
 from .figures import firmware_figures, sampling_seconds, type_sizes
 from .reference import equilibrium_gain, equilibrium_offset, recovery_samples
-from .spec import Units
+from .spec import Units, require_siso
 from .switching import uses_cost
 from .templating import c_literal, environment
 
@@ -160,7 +160,8 @@ def _unit_texts(units: Units) -> dict[str, str]:
 def render(d: Design, precision: str | None = None, firmware: Path | None = None) -> dict[str, str]:
     """File name -> text of the generated library: ``<name>.h``, ``<name>.c`` and ``README.md``;
     ``firmware``: docs/firmware.json, whose figures the README and the header quote (the C does not
-    depend on it)."""
+    depend on it). A MIMO design is refused (exit 3): its C does not exist yet (issue 19)."""
+    require_siso(d.spec, "MIMO C generation")
     env = environment()
     ctx = context(d, precision, firmware)
     name = d.spec.name

@@ -28,6 +28,8 @@ MAX_MODELS = 16
 MAX_ORDER = 8
 MAX_STEPS = 1_000_000
 MAX_NAME = 31
+MAX_INPUTS = 8  # m: inputs u (columns of B_i)
+MAX_OUTPUTS = 8  # p: measured outputs y (rows of C_i)
 MAX_SCENARIO_NAME = 64
 MAX_SEED = 2**32 - 1
 MAX_PLANT_STATES = 32
@@ -151,10 +153,10 @@ DEFS: dict[str, Any] = {
                   {"type": "object", "required": ["state", "integral"], "additionalProperties": False,
                    "properties": {"state": {"$ref": "#/$defs/number", "minimum": 0},
                                   "integral": {"$ref": "#/$defs/number", "minimum": 0}}},
-                  {"type": "array", "minItems": 2, "maxItems": MAX_ORDER + 1,
+                  {"type": "array", "minItems": 2, "maxItems": MAX_ORDER + MAX_OUTPUTS,
                    "items": {"$ref": "#/$defs/number", "minimum": 0}},
-                  {"type": "array", "minItems": 2, "maxItems": MAX_ORDER + 1,
-                   "items": {"type": "array", "minItems": 2, "maxItems": MAX_ORDER + 1,
+                  {"type": "array", "minItems": 2, "maxItems": MAX_ORDER + MAX_OUTPUTS,
+                   "items": {"type": "array", "minItems": 2, "maxItems": MAX_ORDER + MAX_OUTPUTS,
                              "items": {"$ref": "#/$defs/number"}}}]},
 }
 
@@ -170,20 +172,25 @@ PARTIAL_MODEL = (
         f"1 <= n_i <= `MAX_ORDER` = {MAX_ORDER}", {"$ref": "#/$defs/matrix"}, required=True, symbol="A_i",
         expected="the state matrix A_i (a list of rows)",
         check_only="square; rows of equal length"),
-    Key("B", "column", "the input column, n_i x 1: one entry per state, one input (`[b_1, ..., b_n]` is read as a "
-        "column)", {"anyOf": [{"$ref": "#/$defs/number"},
+    Key("B", "matrix n_i x m", "the input matrix, n_i x m: one row per state, one column per input u_1..u_m "
+        f"(1 <= m <= `MAX_INPUTS` = {MAX_INPUTS}, the same m in every partial model); with one input a flat list "
+        "`[b_1, ..., b_n]` is read as the column", {"anyOf": [{"$ref": "#/$defs/number"},
                               {"type": "array", "minItems": 1, "maxItems": MAX_ORDER, "items": {"$ref": "#/$defs/number"}},
                               {"type": "array", "minItems": 1, "maxItems": MAX_ORDER,
-                               "items": {"type": "array", "minItems": 1, "maxItems": 1,
+                               "items": {"type": "array", "minItems": 1, "maxItems": MAX_INPUTS,
                                          "items": {"$ref": "#/$defs/number"}}}]},
-        required=True, symbol="B_i", expected="the input column B_i", check_only="n_i rows, as A_i"),
-    Key("C", "row", "the output row, 1 x n_i: one entry per state, one output (`[c_1, ..., c_n]` is read as a row)",
+        required=True, symbol="B_i", expected="the input matrix B_i (n_i x m)",
+        check_only="n_i rows, as A_i; the same m columns in every partial model"),
+    Key("C", "matrix p x n_i", "the output matrix, p x n_i: one row per measured output y_1..y_p, one column per "
+        f"state (1 <= p <= `MAX_OUTPUTS` = {MAX_OUTPUTS}, the same p in every partial model); with one output a "
+        "flat list `[c_1, ..., c_n]` is read as the row",
         {"anyOf": [{"$ref": "#/$defs/number"},
                    {"type": "array", "minItems": 1, "maxItems": MAX_ORDER, "items": {"$ref": "#/$defs/number"}},
-                   {"type": "array", "minItems": 1, "maxItems": 1,
+                   {"type": "array", "minItems": 1, "maxItems": MAX_OUTPUTS,
                     "items": {"type": "array", "minItems": 1, "maxItems": MAX_ORDER,
                               "items": {"$ref": "#/$defs/number"}}}]},
-        required=True, symbol="C_i", expected="the output row C_i", check_only="n_i columns, as A_i"),
+        required=True, symbol="C_i", expected="the output matrix C_i (p x n_i)",
+        check_only="n_i columns, as A_i; the same p rows in every partial model"),
     Key("name", "string", "a label: messages, warnings and plots name the model by it (`partial model 2 'high'`)",
         STRING),
     Key("operating_point", "mapping {u, x, y}", "the point (u0, x0, y0) about which the model is a linearisation, in "
@@ -209,20 +216,33 @@ PARTIAL_MODEL = (
 ACTIVATION = (
     Key("variable", "`u`", "the decision variable: the applied input u(k-1) (the only one supported)",
         {"const": "u"}, required=True, symbol="nu, eq. (3)", expected="'u'"),
-    Key("centers", "list of numbers", "the centers, one per partial model, in the order of `partial_models`, all "
-        "distinct, in units of u", {"type": "array", "minItems": 1, "maxItems": MAX_MODELS, "uniqueItems": True,
-                                    "items": {"$ref": "#/$defs/number"}},
+    Key("centers", "list of numbers (m = 1) or of m-vectors", "the centers, one per partial model, in the order of "
+        "`partial_models`, all distinct, in units of u; with m > 1 inputs each center is a list of m numbers, a point "
+        "of R^m", {"type": "array", "minItems": 1, "maxItems": MAX_MODELS, "uniqueItems": True,
+                   "items": {"anyOf": [{"$ref": "#/$defs/number"},
+                                       {"type": "array", "minItems": 2, "maxItems": MAX_INPUTS,
+                                        "items": {"$ref": "#/$defs/number"}}]}},
         required=True, symbol="c_i, eq. (3)", expected="one activation center per partial model",
-        check_only="one center per partial model"),
-    Key("sigma", "number > 0", "the common dispersion, in units of u; sigma^2 must be a normal float (about 1e-154 "
-        "<= sigma <= 1e154)", _num(minimum=SIGMA_MIN, maximum=SIGMA_MAX), required=True, symbol="sigma, eq. (3)",
-        expected="the activation dispersion sigma > 0"),
+        check_only="one center per partial model; m numbers each when m > 1"),
+    Key("sigma", "number > 0, or m numbers > 0", "the dispersion, in units of u; with m > 1 inputs a number (the same "
+        "for every input) or a list of m dispersions, one per input (a Gaussian in R^m with diagonal covariance); "
+        "sigma^2 must be a normal float (about 1e-154 <= sigma <= 1e154)",
+        {"anyOf": [_num(minimum=SIGMA_MIN, maximum=SIGMA_MAX),
+                   {"type": "array", "minItems": 2, "maxItems": MAX_INPUTS,
+                    "items": _num(minimum=SIGMA_MIN, maximum=SIGMA_MAX)}]}, required=True, symbol="sigma, eq. (3)",
+        expected="the activation dispersion sigma > 0", check_only="m entries when a list"),
 )
 
 FAULT = (
-    Key("F", "number != 0", "the gain of the sensor fault in y(k); nonzero (the rank condition (31))",
-        _num(**{"not": {"const": 0}}), required=True, symbol="F, eq. (7)",
-        expected="the sensor fault gain F (nonzero)"),
+    Key("F", "number != 0, or a p x q matrix of rank q", "the gain of the sensor faults f(k) in y(k): a number for one "
+        "output and one fault (nonzero), else a p x q matrix, one row per output and one column per sensor fault "
+        "f_1..f_q, of full column rank q <= p (the rank condition (31); F = I for one fault per sensor)",
+        {"anyOf": [_num(**{"not": {"const": 0}}),
+                   {"type": "array", "minItems": 1, "maxItems": MAX_OUTPUTS,
+                    "items": {"type": "array", "minItems": 1, "maxItems": MAX_OUTPUTS,
+                              "items": {"$ref": "#/$defs/number"}}}]},
+        required=True, symbol="F, eq. (7)", expected="the sensor fault gain F (nonzero, or p x q of rank q)",
+        check_only="p rows, as C_i; rank q"),
 )
 
 OBSERVER = (
@@ -256,25 +276,40 @@ OBSERVER = (
 )
 
 CONTROLLER = (
-    Key("Q", "weight(s), see below", "the LQ state weight of each augmented pair [x_i; e_i], size n_i + 1, "
-        "symmetric positive semidefinite", {"anyOf": [{"$ref": "#/$defs/weight"},
+    Key("Q", "weight(s), see below", "the LQ state weight of each augmented pair [x_i; e_i], size n_i + 1 (n_i + p_t "
+        "with p_t tracked outputs, one integrator each), symmetric positive semidefinite", {"anyOf": [{"$ref": "#/$defs/weight"},
                                                       {"type": "array", "minItems": 1, "maxItems": MAX_MODELS,
                                                        "items": {"$ref": "#/$defs/weight"}}]},
         required=True, symbol="Q_i, eq. (6)", expected="the LQ state weights",
-        check_only="size n_i + 1 per model; symmetric positive semidefinite"),
-    Key("R", "number > 0 (also `[r]` or `[[r]]`)", "the LQ input weight",
+        check_only="size n_i + p_t per model; symmetric positive semidefinite"),
+    Key("R", "number > 0 (also `[r]` or `[[r]]`), or m x m", "the LQ input weight: a number (r I with m inputs), a "
+        "list of m numbers (a diagonal) or an m x m symmetric positive definite matrix",
         {"anyOf": [_num(exclusiveMinimum=0),
-                   {"type": "array", "minItems": 1, "maxItems": 1, "items": _num(exclusiveMinimum=0)},
+                   {"type": "array", "minItems": 1, "maxItems": MAX_INPUTS, "items": _num(exclusiveMinimum=0)},
                    {"type": "array", "minItems": 1, "maxItems": 1,
-                    "items": {"type": "array", "minItems": 1, "maxItems": 1, "items": _num(exclusiveMinimum=0)}}]},
-        required=True, symbol="R_i, eq. (6)", expected="the LQ input weight R > 0"),
-    Key("u_min", "number", "the lower actuator limit, in units of u", _num(), required=True, symbol="u_min",
-        expected="the lower input limit"),
-    Key("u_max", "number > `u_min`", "the upper actuator limit, in units of u", _num(), required=True,
-        symbol="u_max", expected="the upper input limit", check_only="above u_min"),
-    Key("u_initial", "number in [`u_min`, `u_max`]", "u(-1): the input before the first sample, which also sets "
-        "the first activations", _num(), required=True, symbol="u(-1)",
-        expected="the input u(-1) before the first sample", check_only="within [u_min, u_max]"),
+                    "items": {"type": "array", "minItems": 1, "maxItems": 1, "items": _num(exclusiveMinimum=0)}},
+                   {"type": "array", "minItems": 2, "maxItems": MAX_INPUTS,
+                    "items": {"type": "array", "minItems": 2, "maxItems": MAX_INPUTS, "items": _num()}}]},
+        required=True, symbol="R_i, eq. (6)", expected="the LQ input weight R > 0",
+        check_only="m entries or m x m; positive definite"),
+    Key("u_min", "number, or m numbers", "the lower actuator limit, in units of u; with m > 1 inputs a number (every "
+        "input) or one per input", {"anyOf": [_num(), {"type": "array", "minItems": 2, "maxItems": MAX_INPUTS,
+                                                       "items": _num()}]}, required=True, symbol="u_min",
+        expected="the lower input limit", check_only="m entries when a list"),
+    Key("u_max", "number > `u_min`, or m numbers", "the upper actuator limit, in units of u; a number or one per "
+        "input", {"anyOf": [_num(), {"type": "array", "minItems": 2, "maxItems": MAX_INPUTS, "items": _num()}]},
+        required=True, symbol="u_max", expected="the upper input limit", check_only="above u_min, input by input"),
+    Key("u_initial", "number in [`u_min`, `u_max`], or m numbers", "u(-1): the input before the first sample, which "
+        "also sets the first activations; a number or one per input",
+        {"anyOf": [_num(), {"type": "array", "minItems": 2, "maxItems": MAX_INPUTS, "items": _num()}]},
+        required=True, symbol="u(-1)", expected="the input u(-1) before the first sample",
+        check_only="within [u_min, u_max], input by input"),
+    Key("tracked", "list of output indices", "the outputs that the integrators regulate (indices 0..p-1 of the rows of "
+        "C_i, increasing): each controller has one integrator per tracked output, and a scenario's y_c gives one "
+        "reference per tracked output. The LQ-integral design needs at least as many inputs as tracked outputs "
+        "(m >= len(tracked)); the other outputs are measured for the observer only",
+        {"type": "array", "minItems": 1, "maxItems": MAX_OUTPUTS, "items": _int(0, MAX_OUTPUTS - 1)},
+        default_doc="every output", symbol="y_c", check_only="indices below p, increasing"),
     Key("input_limit", "number in (0, 1e30]", "a y_meas or y_ref that is NaN, infinite or beyond +-input_limit "
         "(output units) is an invalid input (`STATUS_INPUT_INVALID`; finite but huge values would overflow inside "
         "the observer): a lost y_meas is replaced by the observer's prediction, a lost y_ref by the last valid one "
@@ -364,8 +399,11 @@ SCENARIO_FAULT = (
         required=True, expected=" | ".join(FAULT_SHAPES)),
     Key("start", "integer in [0, steps-1]", "the first sample where the fault may be nonzero", _int(0, MAX_STEPS - 1),
         required=True, expected="the first faulty sample", check_only="before the scenario's steps"),
-    Key("magnitude", "number", "M, in units of y / F", _num(), required=True, symbol="M",
-        expected="the fault size"),
+    Key("magnitude", "number, or q numbers", "M, in units of y / F; with q > 1 sensor faults one magnitude per "
+        "fault, f(k) = M s(k) with the shape s(k) below", {"anyOf": [_num(), {"type": "array", "minItems": 2,
+                                                                              "maxItems": MAX_OUTPUTS,
+                                                                              "items": _num()}]},
+        required=True, symbol="M", expected="the fault size", check_only="q entries when a list"),
     Key("stop", "integer in [start+1, `MAX_STEPS`]", "the fault is zero from this sample on (it may be >= steps: "
         "never stops within the run)", _int(1, MAX_STEPS), default_doc="none", check_only="after start"),
     Key("duration", "integer in [1, `MAX_STEPS`]", "ramp only: D, the samples to reach the magnitude",
@@ -377,8 +415,10 @@ SCENARIO_FAULT = (
 )
 
 SCENARIO_DISTURBANCE = tuple(
-    Key("magnitude", "number", "M, in units of u (added to the plant's input)", _num(), required=True, symbol="M",
-        expected="the disturbance's size") if k.name == "magnitude" else
+    Key("magnitude", "number, or m numbers", "M, in units of u (added to the plant's input); with m > 1 inputs one "
+        "per input", {"anyOf": [_num(), {"type": "array", "minItems": 2, "maxItems": MAX_INPUTS, "items": _num()}]},
+        required=True, symbol="M", expected="the disturbance's size", check_only="m entries when a list")
+    if k.name == "magnitude" else
     Key("start", "integer in [0, steps-1]", "the first sample where the disturbance may be nonzero",
         _int(0, MAX_STEPS - 1), required=True, expected="the first disturbed sample",
         check_only="before the scenario's steps") if k.name == "start" else k
@@ -395,9 +435,12 @@ SCENARIO = (
     Key("reference", "list of `[k_start, y_c]` or `[k_start, y_c, ramp]`, or a number", "the reference: y_c from "
         "k_start until the next entry's k_start; with `ramp` (samples >= 1, not on the first entry) it moves linearly "
         "from the value before k_start and reaches y_c at k_start + ramp - 1. Integer k_start, the first 0, strictly "
-        "increasing, each < steps. A number y is `[[0, y]]`", {"anyOf": [_num(), {"type": "array", "minItems": 1, "items": {
-            "type": "array", "prefixItems": [_int(0, MAX_STEPS), _num(), _int(1, MAX_STEPS)], "items": False,
-            "minItems": 2}}]},
+        "increasing, each < steps. A number y is `[[0, y]]`. With several tracked outputs (`controller.tracked`) y_c "
+        "is a list with one reference per tracked output (a number: the same for all)",
+        {"anyOf": [_num(), {"type": "array", "minItems": 1, "items": {
+            "type": "array", "prefixItems": [_int(0, MAX_STEPS), {"anyOf": [_num(), {
+                "type": "array", "minItems": 2, "maxItems": MAX_OUTPUTS, "items": _num()}]}, _int(1, MAX_STEPS)],
+            "items": False, "minItems": 2}}]},
         required=True, symbol="y_c(k)", expected="a list of [k_start, y_c] pairs",
         check_only="k_start the first 0, strictly increasing, each before steps"),
     _mapping("fault", "the sensor fault f(k), see below; absent or `null`: f = 0", SCENARIO_FAULT,

@@ -79,7 +79,7 @@ def lint(spec: Spec, text: str) -> list[Problem]:
                  "refuse it, since the observer bound (1 - rho^2)/2 needs every partial model stable",
                  "eigenvalues inside the unit circle")
         for z in ev:
-            M = np.vstack([m.A - z * np.eye(m.n), m.C.reshape(1, -1)])
+            M = np.vstack([m.A - z * np.eye(m.n), m.Cm])
             scale = np.abs(M).max(axis=1, keepdims=True)
             if np.linalg.matrix_rank(M / np.where(scale > 0, scale, 1.0), tol=1e-9) < m.n:
                 warn(("partial_models", i, "C"), f"partial_models[{i}].C",
@@ -87,7 +87,8 @@ def lint(spec: Spec, text: str) -> list[Problem]:
                      "(PBH rank of [A_i - z I; C_i] below its order), so the observer cannot estimate it",
                      "an observable pair (A_i, C_i)")
                 break
-    stable = all(np.max(np.abs(np.linalg.eigvals(m.A))) < 1.0 for m in spec.partial_models)
+    # the reach of a scalar input (MIMO: the reach of a box of inputs is not checked yet, issue 19)
+    stable = spec.is_siso and all(np.max(np.abs(np.linalg.eigvals(m.A))) < 1.0 for m in spec.partial_models)
     lo, hi = steady_state_reach(spec) if stable else (float("nan"), float("nan"))
     if np.isfinite(lo) and np.isfinite(hi):  # an unstable model has no steady state to reach
         tol = 1e-9 * max(hi - lo, abs(hi), abs(lo), 1e-300)

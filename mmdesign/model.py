@@ -33,9 +33,9 @@ class OperatingPoint:
     "Operating points"). In the plant's absolute coordinates
     x_i(k+1) = x0_i + A_i (x_i(k) - x0_i) + B_i (u(k) - u0_i), y_i(k) = y0_i + C_i (x_i(k) - x0_i)."""
 
-    u: float
+    u: float | np.ndarray  # a number with one input; shape (m,) with m > 1
     x: np.ndarray  # shape (n_i,)
-    y: float
+    y: float | np.ndarray  # a number with one output; shape (p,) with p > 1
 
 
 @dataclass(frozen=True)
@@ -44,8 +44,8 @@ class PartialModel:
     the affine terms a and c0 come from its operating point (zero without one: the paper's form)."""
 
     A: np.ndarray
-    B: np.ndarray  # column, shape (n_i,)
-    C: np.ndarray  # row, shape (n_i,)
+    B: np.ndarray  # one input: the column, shape (n_i,); m > 1 inputs: shape (n_i, m)
+    C: np.ndarray  # one output: the row, shape (n_i,); p > 1 outputs: shape (p, n_i)
     name: str | None = None  # the optional label; messages and plots use it
     operating_point: OperatingPoint | None = None
     initial_state: np.ndarray | None = None  # x_i(0) of scenarios without x0, in the model's coordinates
@@ -55,16 +55,42 @@ class PartialModel:
         return int(self.A.shape[0])
 
     @property
+    def inputs(self) -> int:
+        """m, the number of inputs (columns of B_i)."""
+        return 1 if self.B.ndim == 1 else int(self.B.shape[1])
+
+    @property
+    def outputs(self) -> int:
+        """p, the number of measured outputs (rows of C_i)."""
+        return 1 if self.C.ndim == 1 else int(self.C.shape[0])
+
+    @property
+    def Bm(self) -> np.ndarray:
+        """B_i as an n_i x m matrix, whatever the number of inputs (the MIMO code's form)."""
+        return self.B.reshape(self.n, -1) if self.B.ndim == 1 else self.B
+
+    @property
+    def Cm(self) -> np.ndarray:
+        """C_i as a p x n_i matrix, whatever the number of outputs (the MIMO code's form)."""
+        return self.C.reshape(1, -1) if self.C.ndim == 1 else self.C
+
+    @property
     def a(self) -> np.ndarray:
         """The state's affine term x0 - A x0 - B u0 (zeros without an operating point)."""
         op = self.operating_point
-        return np.zeros(self.n) if op is None else op.x - self.A @ op.x - self.B * op.u
+        if op is None:
+            return np.zeros(self.n)
+        if self.B.ndim == 1:  # one input: the scalar form, operation for operation
+            return op.x - self.A @ op.x - self.B * op.u
+        return op.x - self.A @ op.x - self.B @ np.asarray(op.u, dtype=float)
 
     @property
-    def c0(self) -> float:
-        """The output's affine term y0 - C x0 (0 without an operating point)."""
+    def c0(self) -> float | np.ndarray:
+        """The output's affine term y0 - C x0 (0 without an operating point); shape (p,) with p > 1."""
         op = self.operating_point
-        return 0.0 if op is None else float(op.y - self.C @ op.x)
+        if self.C.ndim == 1:
+            return 0.0 if op is None else float(op.y - self.C @ op.x)
+        return np.zeros(self.outputs) if op is None else np.asarray(op.y, dtype=float) - self.C @ op.x
 
     @property
     def affine(self) -> bool:
@@ -75,8 +101,14 @@ class PartialModel:
         return f"partial model {i}" + (f" '{self.name}'" if self.name else "")
 
 
-def augmented_pair(m: PartialModel, T: float) -> tuple[np.ndarray, np.ndarray]:
-    """(A_ai, B_ai) of eq. (5): the partial model with the comparator integrator (4)."""
+def augmented_pair(m: PartialModel, T: float, tracked: Sequence[int] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(A_ai, B_ai) of eq. (5): the partial model with the comparator integrator (4).
+
+    One input and one output: B_ai is a vector (the paper's form). Otherwise, with the integrators
+    e(k+1) = e(k) + T (y_c - C_t x(k+1)) of the ``tracked`` rows C_t of C_i (all rows by default),
+    A_ai = [[A_i, 0], [-T C_t A_i, I]] and B_ai = [B_i; -T C_t B_i], of size n_i + p_t."""
+    if m.B.ndim == 2 or m.C.ndim == 2:
+        return augmented_pair_mimo(m, T, tracked)
     n = m.n
     A = np.zeros((n + 1, n + 1))
     A[:n, :n] = m.A
@@ -86,9 +118,22 @@ def augmented_pair(m: PartialModel, T: float) -> tuple[np.ndarray, np.ndarray]:
     return A, B
 
 
-def augmented_modes(m: PartialModel) -> list[complex]:
-    """The modes of A_ai: A_ai is block triangular, so those of A_i and the integrator's z = 1."""
-    return list(np.linalg.eigvals(m.A)) + [1.0]
+def augmented_pair_mimo(m: PartialModel, T: float, tracked: Sequence[int] | None = None
+                        ) -> tuple[np.ndarray, np.ndarray]:
+    """(A_ai, B_ai) of eq. (5) with p_t integrators, one per tracked output (see :func:`augmented_pair`)."""
+    n, Ct = m.n, m.Cm if tracked is None else m.Cm[list(tracked)]
+    pt = Ct.shape[0]
+    A = np.zeros((n + pt, n + pt))
+    A[:n, :n] = m.A
+    A[n:, :n] = -T * (Ct @ m.A)
+    A[n:, n:] = np.eye(pt)
+    B = np.vstack([m.Bm, -T * (Ct @ m.Bm)])
+    return A, B
+
+
+def augmented_modes(m: PartialModel, integrators: int = 1) -> list[complex]:
+    """The modes of A_ai: A_ai is block triangular, so those of A_i and the integrators' z = 1."""
+    return list(np.linalg.eigvals(m.A)) + [1.0] * integrators
 
 
 def pbh_unreachable(A: np.ndarray, B: np.ndarray, z: complex) -> bool:
@@ -97,7 +142,7 @@ def pbh_unreachable(A: np.ndarray, B: np.ndarray, z: complex) -> bool:
     Each row of [A - z I, B] is scaled to unit size first (it keeps the rank and makes the test
     independent of T and of the units of the states and of y).
     """
-    M = np.hstack([A - z * np.eye(len(A)), B[:, None]])
+    M = np.hstack([A - z * np.eye(len(A)), B[:, None] if B.ndim == 1 else B])
     scale = np.abs(M).max(axis=1, keepdims=True)
     M = M / np.where(scale > 0, scale, 1.0)
     return bool(np.linalg.matrix_rank(M, tol=1e-9) < len(A))

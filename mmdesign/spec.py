@@ -6,6 +6,7 @@ and their meanings are documented in ``docs/spec.md``.
 """
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import keyword
 import math
@@ -16,12 +17,12 @@ from typing import Any
 
 import numpy as np
 
-from .errors import Problem, SpecError
+from .errors import DesignError, Problem, SpecError
 from .identify.settings import IdentificationSpec, read_identification
 # The documented size limits (docs/spec.md) and choices are the key registry's, re-exported here.
 # Beyond the limits the LMI design is slow and the generated tables large; they are refused.
 from .keys import (C_KEYWORDS, COMPENSATION_MODES, DEFAULT_MAX_HOLD, FAULT_SHAPES, MAX_MODELS, MAX_NAME,  # noqa: F401
-                   MAX_ORDER, MAX_STEPS, MAX_UNIT, PRECISIONS, SHAPE_PARAMS, SYNTHESES, UNIT_KEYS, spec_key_sets,
+                   MAX_INPUTS, MAX_OUTPUTS, MAX_ORDER, MAX_STEPS, MAX_UNIT, PRECISIONS, SHAPE_PARAMS, SYNTHESES, UNIT_KEYS, spec_key_sets,
                    spec_required_what)
 from .model import OperatingPoint, PartialModel, augmented_modes, augmented_pair, pbh_unreachable
 from .plant.reader import NonlinearPlantSpec, read_plant
@@ -38,8 +39,23 @@ class Activation:
     """Normalized Gaussian activations of eq. (3) in the decision variable nu = u(k-1)."""
 
     variable: str
-    centers: tuple[float, ...]
-    sigma: float
+    centers: tuple[float, ...] | tuple[tuple[float, ...], ...]  # numbers (m = 1), else one m-vector each
+    sigma: float | tuple[float, ...]  # a number (m = 1), else one dispersion per input
+
+    @property
+    def inputs(self) -> int:
+        """m, the dimension of the decision variable u(k-1)."""
+        return 1 if isinstance(self.sigma, float) else len(self.sigma)
+
+    @property
+    def center_matrix(self) -> np.ndarray:
+        """The centers as an Nm x m array (the MIMO code's form)."""
+        return np.array(self.centers, dtype=float).reshape(len(self.centers), self.inputs)
+
+    @property
+    def sigma_vector(self) -> np.ndarray:
+        """The dispersions as an m-vector."""
+        return np.atleast_1d(np.array(self.sigma, dtype=float))
 
 
 @dataclass(frozen=True)
@@ -57,14 +73,15 @@ class ObserverSpec:
 class ControllerSpec:
     """LQ weights of the augmented pairs (A_ai, B_ai), eq. (5), and actuator limits."""
 
-    Q: tuple[np.ndarray, ...]  # one (n_i+1)x(n_i+1) weight per partial model
-    R: float
-    u_min: float
-    u_max: float
-    u_initial: float
+    Q: tuple[np.ndarray, ...]  # one (n_i+p_t)x(n_i+p_t) weight per partial model (p_t = 1 but in MIMO specs)
+    R: float | np.ndarray  # a number with one input; m x m with m > 1
+    u_min: float | np.ndarray  # numbers with one input; m-vectors with m > 1 (so are u_max, u_initial, u_safe)
+    u_max: float | np.ndarray
+    u_initial: float | np.ndarray
     input_limit: float = 1e9  # |y_meas| or |y_ref| beyond it is an invalid input, like NaN
     max_hold: int = DEFAULT_MAX_HOLD  # consecutive invalid samples after which u = u_safe, SENSOR_LOST
-    u_safe: float | None = None  # the safe input of a lost sensor or a corrupted state; None: u_min
+    u_safe: float | np.ndarray | None = None  # the safe input of a lost sensor or a corrupted state; None: u_min
+    tracked: tuple[int, ...] | None = None  # the outputs the integrators regulate; None: every output
 
     @property
     def safe_input(self) -> float:
@@ -110,14 +127,18 @@ class FaultSignal:
 
     shape: str
     start: int
-    magnitude: float
+    magnitude: float | tuple[float, ...]  # a number, or one per fault (sensor faults) or per input (disturbance)
     stop: int | None = None
     duration: int = 1  # ramp: samples to reach the magnitude
     period: float = 100.0  # sine and intermittent: samples
     duty: float = 0.5  # intermittent: fraction of the period that the fault is on
 
     def value(self, k: np.ndarray) -> np.ndarray:
-        """f(k) for an array of samples k."""
+        """f(k) for an array of samples k; with a list of magnitudes M, shape (len(k), len(M)): the shape
+        below times each magnitude."""
+        if not isinstance(self.magnitude, (int, float)):
+            unit = dataclasses.replace(self, magnitude=1.0).value(k)
+            return np.multiply.outer(unit, np.asarray(self.magnitude, dtype=float))
         k = np.asarray(k, dtype=float)
         t = k - self.start
         if self.shape == "step":
@@ -138,7 +159,7 @@ class Scenario:
 
     name: str
     steps: int
-    reference: tuple[tuple[int, float], ...]
+    reference: tuple[tuple[int, float], ...]  # y_c a number, or a tuple of one per tracked output (MIMO)
     fault: FaultSignal | None
     noise_std: float
     seed: int
@@ -151,6 +172,8 @@ class Scenario:
         """y_c(k), k = 0..steps-1: from the [k_start, y_c] list, piecewise constant, except that an entry
         [k_start, y_c, ramp] moves linearly from the value before k_start to y_c, reaching it at
         k_start + ramp - 1."""
+        if self.reference and not isinstance(self.reference[0][1], (int, float)):
+            return self._vector_reference()
         y = np.empty(self.steps)
         # a reference replaced without its ramps (dataclasses.replace) has steps where none are given
         ramps = tuple(self.ramps[:len(self.reference)]) + (0,) * max(0, len(self.reference) - len(self.ramps))
@@ -166,8 +189,14 @@ class Scenario:
             before = float(y[k1 - 1])
         return y
 
+    def _vector_reference(self) -> np.ndarray:
+        """y_c(k) of every tracked output, shape (steps, p_t): :meth:`reference_signal` output by output."""
+        cols = [dataclasses.replace(self, reference=tuple((k0, float(v[j])) for k0, v in self.reference))
+                .reference_signal() for j in range(len(self.reference[0][1]))]
+        return np.stack(cols, axis=1)
+
     def fault_signal(self) -> np.ndarray:
-        """f(k), k = 0..steps-1."""
+        """f(k), k = 0..steps-1 (shape (steps, q) with a list of q magnitudes)."""
         k = np.arange(self.steps)
         return self.fault.value(k) if self.fault else np.zeros(self.steps)
 
@@ -176,9 +205,12 @@ class Scenario:
         k = np.arange(self.steps)
         return self.disturbance.value(k) if self.disturbance else np.zeros(self.steps)
 
-    def noise_signal(self) -> np.ndarray:
-        """White Gaussian measurement noise, reproducible from ``seed``."""
+    def noise_signal(self, outputs: int = 1) -> np.ndarray:
+        """White Gaussian measurement noise, reproducible from ``seed``; with p > 1 ``outputs`` shape
+        (steps, p), independent with the same standard deviation (row k is sample k)."""
         rng = np.random.default_rng(self.seed)
+        if outputs > 1:
+            return self.noise_std * rng.standard_normal((self.steps, outputs))
         return self.noise_std * rng.standard_normal(self.steps)
 
 
@@ -225,7 +257,7 @@ class Spec:
     sampling_time: float
     partial_models: tuple[PartialModel, ...]
     activation: Activation
-    F: float
+    F: float | np.ndarray  # a number (one output, one fault), else the p x q matrix
     observer: ObserverSpec
     controller: ControllerSpec
     supervisor: SupervisorSpec
@@ -248,11 +280,52 @@ class Spec:
     def orders(self) -> tuple[int, ...]:
         return tuple(m.n for m in self.partial_models)
 
+    @property
+    def inputs(self) -> int:
+        """m, the number of inputs u."""
+        return self.partial_models[0].inputs
+
+    @property
+    def outputs(self) -> int:
+        """p, the number of measured outputs y."""
+        return self.partial_models[0].outputs
+
+    @property
+    def Fm(self) -> np.ndarray:
+        """F as a p x q matrix, whatever its form."""
+        return np.array(self.F, dtype=float).reshape(self.outputs, -1)
+
+    @property
+    def faults(self) -> int:
+        """q, the number of sensor faults (columns of F)."""
+        return int(self.Fm.shape[1])
+
+    @property
+    def tracked(self) -> tuple[int, ...]:
+        """The outputs the integrators regulate (``controller.tracked``, else every output)."""
+        t = self.controller.tracked
+        return tuple(range(self.outputs)) if t is None else t
+
+    @property
+    def is_siso(self) -> bool:
+        """One input, one output, one sensor fault: the paper's method, and every stage of the tool.
+        A MIMO spec (m, p or q > 1, issue 19) is designed and simulated in Python only so far."""
+        return self.inputs == 1 and self.outputs == 1 and self.faults == 1
+
     def scenario(self, name: str) -> Scenario:
         for s in self.scenarios:
             if s.name == name:
                 return s
         raise KeyError(name)
+
+
+def require_siso(spec: Spec, what: str) -> None:
+    """Refuse (exit 3) ``what`` for a MIMO spec: issue 19 has the design and the Python reference so far,
+    not the C, the plant, identification or campaigns; never silently wrong."""
+    if not spec.is_siso:
+        raise DesignError(f"{spec.source}: {what} is not implemented yet (issue 19); this spec has m = {spec.inputs} "
+                          f"input(s), p = {spec.outputs} output(s), q = {spec.faults} sensor fault(s): check, design "
+                          "and simulate --backend python run on it")
 
 
 # --------------------------------------------------------------------------- validation
@@ -321,23 +394,19 @@ def _read_spec(ck: Checker, file: str, sha256: str, text: str = "") -> Spec | No
     T = ck.number(("sampling_time",), low=0.0, low_open=True, what="a sampling time T > 0 (seconds)")
     precision = _read_choice(ck, ("precision",), PRECISIONS, "double")
     compensation = _read_choice(ck, ("compensation",), COMPENSATION_MODES, "always")
-    models = _read_models(ck)
-    if models is not None and T is not None:
-        _check_stabilisable(ck, models, T)
-    activation = _read_activation(ck, models)
-    F = None
-    if ck.section(("fault",), ("fault",)) is not None:
-        F = ck.number(("fault", "F"), what="a finite number F")
-        if F is not None and F == 0.0:
-            ck.fail(("fault", "F"), "is 0, which violates the rank condition (31)", "a nonzero F")
-            F = None
+    models, io = _read_models(ck)
+    activation = _read_activation(ck, models, io[0])
+    F = _read_fault_gain(ck, io[1]) if ck.section(("fault",), ("fault",)) is not None else None
     observer = _read_observer(ck, models)
-    controller = _read_controller(ck, models)
+    controller = _read_controller(ck, models, io)
+    if models is not None and T is not None:
+        _check_stabilisable(ck, models, T, None if controller is None else controller.tracked)
     supervisor = _read_supervisor(ck)
-    scenarios = _read_scenarios(ck, models) if "scenarios" in d else ()
+    channels = _channels(models, F, controller)
+    scenarios = _read_scenarios(ck, models, channels=channels) if "scenarios" in d else ()
     detector = _read_detector(ck) if "detector" in d else DetectorSpec()
     units = _read_units(ck) if "units" in d else Units()
-    campaign, campaign_ok = _read_campaign(ck, models) if "campaign" in d else (None, True)
+    campaign, campaign_ok = _read_campaign(ck, models, channels) if "campaign" in d else (None, True)
     parts = (name, T, models, activation, F, observer, controller, supervisor, scenarios, precision, compensation,
              detector, units)
     plant, identification, extra_ok = _read_plant_sections(ck, text, activation)
@@ -349,14 +418,62 @@ def _read_spec(ck: Checker, file: str, sha256: str, text: str = "") -> Spec | No
                 units=units, campaign=campaign)  # type: ignore[arg-type]
 
 
-def _read_campaign(ck: Checker, models: tuple[PartialModel, ...] | None) -> tuple[Any, bool]:
+def _channels(models: tuple[PartialModel, ...] | None, F: Any, controller: Any) -> tuple[int, int, int] | None:
+    """(m, p_t, q): the sizes of a disturbance magnitude (inputs), of a reference y_c (tracked outputs)
+    and of a fault magnitude (sensor faults); None when the sections they come from are invalid."""
+    if models is None or F is None or controller is None:
+        return None
+    p_t = models[0].outputs if controller.tracked is None else len(controller.tracked)
+    return models[0].inputs, p_t, 1 if isinstance(F, float) else int(F.shape[1])
+
+
+def _read_fault_gain(ck: Checker, p: int) -> float | np.ndarray | None:
+    """fault.F: a nonzero number (one output, one fault: the paper's F), else a p x q matrix of full
+    column rank q (the rank condition (31): rank(C-bar_i T-bar) = rank(T F) = rank(T-bar) = q)."""
+    path = ("fault", "F")
+    value = ck.get(path)
+    if value is MISSING:
+        return None
+    if is_number(value) or (isinstance(value, list) and len(value) == 1 and isinstance(value[0], list)
+                            and len(value[0]) == 1):
+        F = ck.number(path, what="a finite number F") if is_number(value) else \
+            ck.number(path + (0, 0), what="a finite number F")
+        if F is None:
+            return None
+        if p > 1:
+            ck.fail(path, f"is a number, which means one output, but the partial models have {p} outputs",
+                    f"a {p} x q matrix F ({p} rows, one column per sensor fault; F = I for one fault per sensor)")
+            return None
+        if F == 0.0:
+            ck.fail(path, "is 0, which violates the rank condition (31)", "a nonzero F")
+            return None
+        return F
+    M = ck.matrix(path, "a p x q matrix F (one row per output, one column per sensor fault)", flat="column")
+    if M is None:
+        return None
+    if M.shape[0] != p:
+        ck.fail(path, f"has {plural(M.shape[0], 'row')} where the partial models have {plural(p, 'output')}",
+                f"{p} rows, one per output")
+        return None
+    q = M.shape[1]
+    rank = int(np.linalg.matrix_rank(M / max(float(np.abs(M).max()), 1e-300), tol=1e-9))
+    if q > p or rank < q:
+        ck.fail(path, f"has rank {rank} for {plural(q, 'fault')}, which violates the rank condition (31) "
+                "rank(C-bar_i T-bar) = rank(T-bar): two faults that the outputs cannot tell apart",
+                f"a {p} x q matrix of full column rank q <= {p} (independent fault directions)")
+        return None
+    return M
+
+
+def _read_campaign(ck: Checker, models: tuple[PartialModel, ...] | None,
+                   channels: tuple[int, int, int] | None = (1, 1, 1)) -> tuple[Any, bool]:
     """The optional campaign: section: its scenarios (read as the spec's), settle, phases, tolerances."""
     from .campaign_spec import CampaignSpec, read_campaign_extras
 
     if ck.section(("campaign",), ("campaign",)) is None:
         return None, False
     sec = ck.get(("campaign",))
-    scenarios = _read_scenarios(ck, models, ("campaign", "scenarios")) if "scenarios" in sec else ()
+    scenarios = _read_scenarios(ck, models, ("campaign", "scenarios"), channels) if "scenarios" in sec else ()
     extras = read_campaign_extras(ck, ("campaign",), MAX_STEPS)
     if scenarios is None or extras is None:
         return None, False
@@ -522,17 +639,26 @@ def _read_choice(ck: Checker, path: tuple[str, ...], choices: tuple[str, ...], d
     return value
 
 
-def _read_models(ck: Checker) -> tuple[PartialModel, ...] | None:
+def _read_models(ck: Checker) -> tuple[tuple[PartialModel, ...] | None, tuple[int, int]]:
+    """The partial models (None if any is wrong) and (m, p), the inputs and outputs of the first one that
+    has them (1, 1 otherwise): the sizes the other sections are read with, so that one wrong model
+    is one problem."""
+    models, dims = _read_model_list(ck)
+    return models, (dims.get(1, (1, 0))[0], dims.get(0, (1, 0))[0])
+
+
+def _read_model_list(ck: Checker) -> tuple[tuple[PartialModel, ...] | None, dict[int, tuple[int, int]]]:
     value = ck.get(("partial_models",))
+    dims: dict[int, tuple[int, int]] = {}  # axis -> (count, the first model that has it)
     if value is MISSING:
-        return None
+        return None, dims
     what = f"a list of 1 to {MAX_MODELS} partial models, each a mapping {{A, B, C}}"
     if not isinstance(value, list) or not value:
         ck.fail(("partial_models",), f"is {kind(value)}", what)
-        return None
+        return None, dims
     if len(value) > MAX_MODELS:
         ck.fail(("partial_models",), f"has {len(value)} partial models, beyond the limit", what)
-        return None
+        return None, dims
     models: list[PartialModel] = []
     for i in range(len(value)):
         p = ("partial_models", i)
@@ -541,8 +667,9 @@ def _read_models(ck: Checker) -> tuple[PartialModel, ...] | None:
             continue
         label = ck.string(p + ("name",), "a label (a string)") if "name" in d else None
         A = ck.matrix(p + ("A",), "a square matrix A_i (a list of rows)")
-        B = ck.matrix(p + ("B",), "a column B_i with one row per state (SISO: one input)", flat="column")
-        C = ck.matrix(p + ("C",), "a row C_i with one entry per state (SISO: one output)", flat="row")
+        B = ck.matrix(p + ("B",), "an n_i x m input matrix B_i (one row per state, one column per input)",
+                      flat="column")
+        C = ck.matrix(p + ("C",), "a p x n_i output matrix C_i (one row per output, one column per state)", flat="row")
         n: int | None = None
         ok = A is not None
         if A is not None:
@@ -555,43 +682,54 @@ def _read_models(ck: Checker) -> tuple[PartialModel, ...] | None:
                 ok = False
             else:
                 n = A.shape[0]
-        if B is None:
-            ok = False
-        elif B.shape[1] != 1:
-            if B.shape[0] == 1 and B.shape[1] == n:
-                ck.fail(p + ("B",), f"is a row of {n} entries",
-                        f"a column [[b_1], ..., [b_{n}]] (one input; the method is SISO)")
-            else:
-                ck.fail(p + ("B",), f"has {B.shape[1]} input columns", "one input column (the method is SISO)")
-            ok = False
-        elif n is not None and B.shape[0] != n:
-            ck.fail(p + ("B",), f"has {plural(B.shape[0], 'row')} where A has {n}", f"{n} rows, one per state")
-            ok = False
-        if C is None:
-            ok = False
-        elif C.shape[0] != 1:
-            if C.shape[1] == 1 and C.shape[0] == n and n > 1:
-                ck.fail(p + ("C",), f"is a column of {n} entries", f"a row [[c_1, ..., c_{n}]] (one output)")
-            else:
-                ck.fail(p + ("C",), f"has {C.shape[0]} output rows", "one output row (the method is SISO)")
-            ok = False
-        elif n is not None and C.shape[1] != n:
-            ck.fail(p + ("C",), f"has {plural(C.shape[1], 'column')} where A has {n}",
-                    f"{n} columns, one per state")
-            ok = False
+        ok = _check_io_matrix(ck, p + ("B",), B, n, dims, 1, "input column", "inputs", MAX_INPUTS) and ok
+        ok = _check_io_matrix(ck, p + ("C",), C, n, dims, 0, "output row", "outputs", MAX_OUTPUTS) and ok
         op, x_init = None, None
         if ok and n is not None and "operating_point" in d:
-            op = _read_operating_point(ck, p + ("operating_point",), n, C[0])
+            op = _read_operating_point(ck, p + ("operating_point",), n, C, B.shape[1])
             ok = op is not None
         if ok and n is not None and "initial_state" in d:
             x_init = _read_vector(ck, p + ("initial_state",), n, "initial state", " (the model's order)")
             ok = x_init is not None
         if ok and A is not None and B is not None and C is not None:
-            models.append(PartialModel(A, B[:, 0].copy(), C[0].copy(), label, op, x_init))
-    return tuple(models) if len(models) == len(value) else None
+            # one input: B_i is the column (n_i,), one output: C_i the row (n_i,), as in the paper
+            models.append(PartialModel(A, B[:, 0].copy() if B.shape[1] == 1 else B,
+                                       C[0].copy() if C.shape[0] == 1 else C, label, op, x_init))
+    return (tuple(models) if len(models) == len(value) else None), dims
 
 
-def _read_activation(ck: Checker, models: tuple[PartialModel, ...] | None) -> Activation | None:
+def _check_io_matrix(ck: Checker, p: tuple[Any, ...], M: np.ndarray | None, n: int | None,
+                     dims: dict[int, tuple[int, int]], axis: int, noun: str, channels: str, limit: int) -> bool:
+    """B_i (axis 1: its columns are the m inputs) or C_i (axis 0: its rows are the p outputs) of order
+    ``n``: n_i rows (columns) and the same number of channels as the first partial model that had one."""
+    if M is None:
+        return False
+    name = p[-1]
+    count, states = M.shape[axis], M.shape[1 - axis]
+    side = "rows" if axis == 1 else "columns"
+    what = (f"an n_i x m matrix B_i: {n} rows (one per state), one column per input" if axis == 1 else
+            f"a p x n_i matrix C_i: one row per output, {n} columns (one per state)")
+    if n is not None and states != n:
+        if axis == 1 and M.shape == (1, n) and n > 1:
+            ck.fail(p, f"is a row of {n} entries", f"a column [[b_1], ..., [b_{n}]] for one input ({what})")
+        elif axis == 0 and M.shape == (n, 1) and n > 1:
+            ck.fail(p, f"is a column of {n} entries", f"a row [[c_1, ..., c_{n}]] for one output ({what})")
+        else:
+            ck.fail(p, f"has {plural(states, side[:-1])} where A has {n}", f"{n} {side}, one per state")
+        return False
+    if count > limit:
+        ck.fail(p, f"has {plural(count, noun)}, beyond the limit", f"at most {limit} {channels}")
+        return False
+    if axis in dims and dims[axis][0] != count:
+        first, j = dims[axis]
+        ck.fail(p, f"has {plural(count, noun)} where partial model {j} has {first}",
+                f"the same number of {channels} in every partial model ({first}, as partial model {j})")
+        return False
+    dims.setdefault(axis, (count, int(p[1])))
+    return True
+
+
+def _read_activation(ck: Checker, models: tuple[PartialModel, ...] | None, m: int = 1) -> Activation | None:
     base = ("activation",)
     if ck.section(base, base) is None:
         return None
@@ -601,7 +739,7 @@ def _read_activation(ck: Checker, models: tuple[PartialModel, ...] | None) -> Ac
         ck.fail(base + ("variable",), f"is {kind(var)}", "'u' (the applied input u(k-1))")
         ok = False
     centers = ck.get(base + ("centers",))
-    cs: list[float] = []
+    cs: list[Any] = []
     if centers is MISSING:
         pass
     elif not isinstance(centers, list) or not centers:
@@ -609,11 +747,16 @@ def _read_activation(ck: Checker, models: tuple[PartialModel, ...] | None) -> Ac
         ok = False
     else:
         for i in range(len(centers)):
-            c = ck.number(base + ("centers", i), what="a center c_i (a finite number, in the units of u)")
+            if m == 1:
+                c = ck.number(base + ("centers", i), what="a center c_i (a finite number, in the units of u)")
+            else:  # a point of R^m: one coordinate per input
+                v = _read_vector(ck, base + ("centers", i), m, "coordinate",
+                                 f" (a center c_i in R^{m}: one per input, in the units of u)")
+                c = None if v is None else tuple(float(x) for x in v)
             if c is None:
                 ok = False
             elif c in cs:
-                ck.fail(base + ("centers", i), f"duplicates center {c:g}", "distinct centers")
+                ck.fail(base + ("centers", i), f"duplicates center {_center_text(c)}", "distinct centers")
                 ok = False
             else:
                 cs.append(c)
@@ -621,15 +764,33 @@ def _read_activation(ck: Checker, models: tuple[PartialModel, ...] | None) -> Ac
             ck.fail(base + ("centers",), f"has {len(centers)} centers for {len(models)} partial models",
                     f"{len(models)} centers, one per partial model")
             ok = False
-    sigma = ck.number(base + ("sigma",), low=0.0, low_open=True, what="a dispersion sigma > 0")
-    if sigma is not None and not (0.0 < sigma * sigma < math.inf and sigma * sigma >= 2.2250738585072014e-308):
-        # (nu - c)^2 / sigma^2 in (3) would divide by zero or infinity
-        ck.fail(base + ("sigma",), f"is {number_text(sigma)}, whose square is not a normal float",
-                "a dispersion sigma in [1e-154, 1e154]")
-        sigma = None
-    if not ok or sigma is None:
+    what = "a dispersion sigma > 0" + ("" if m == 1 else f", or {m} of them (one per input)")
+    value = ck.get(base + ("sigma",))
+    if m > 1 and isinstance(value, list):
+        vals = _read_vector(ck, base + ("sigma",), m, "dispersion", " (one per input)")
+        sigmas = None if vals is None else [float(v) for v in vals]
+        if sigmas is not None and min(sigmas) <= 0:
+            j = int(np.argmin(sigmas))
+            ck.fail(base + ("sigma", j), f"is {number_text(sigmas[j])}", what)
+            sigmas = None
+    else:
+        sigma1 = ck.number(base + ("sigma",), low=0.0, low_open=True, what=what)
+        sigmas = None if sigma1 is None else [sigma1] * m
+    for j, sigma in enumerate(sigmas or []):
+        if not (0.0 < sigma * sigma < math.inf and sigma * sigma >= 2.2250738585072014e-308):
+            # (nu - c)^2 / sigma^2 in (3) would divide by zero or infinity
+            at = base + ("sigma",) + ((j,) if isinstance(value, list) else ())
+            ck.fail(at, f"is {number_text(sigma)}, whose square is not a normal float",
+                    "a dispersion sigma in [1e-154, 1e154]")
+            sigmas = None
+            break
+    if not ok or sigmas is None:
         return None
-    return Activation("u", tuple(cs), sigma)
+    return Activation("u", tuple(cs), sigmas[0] if m == 1 else tuple(sigmas))
+
+
+def _center_text(c: Any) -> str:
+    return f"{c:g}" if isinstance(c, float) else "[" + ", ".join(f"{x:g}" for x in c) + "]"
 
 
 def _read_observer(ck: Checker, models: tuple[PartialModel, ...] | None) -> ObserverSpec | None:
@@ -675,14 +836,15 @@ def _read_observer(ck: Checker, models: tuple[PartialModel, ...] | None) -> Obse
     return ObserverSpec(alpha, synthesis, kind_, variation, disturbance) if synthesis is not None else None
 
 
-def _weight(value: Any, size: int) -> np.ndarray | None:
-    """One LQ weight of size ``size`` from a scalar, a diagonal, a full matrix or {state, integral}."""
+def _weight(value: Any, size: int, integrators: int = 1) -> np.ndarray | None:
+    """One LQ weight of size ``size`` from a scalar, a diagonal, a full matrix or {state, integral}
+    (the last ``integrators`` entries are the integral states)."""
     if is_number(value):
         return to_float(value) * np.eye(size)
     if isinstance(value, dict) and set(value) == {"state", "integral"}:
         if not (is_number(value["state"]) and is_number(value["integral"])):
             return None
-        return np.diag([to_float(value["state"])] * (size - 1) + [to_float(value["integral"])])
+        return np.diag([to_float(value["state"])] * (size - integrators) + [to_float(value["integral"])] * integrators)
     if isinstance(value, list) and len(value) == size:
         if all(is_number(x) for x in value):
             return np.diag([to_float(x) for x in value])
@@ -706,32 +868,40 @@ def _psd_problem(M: np.ndarray, strict: bool) -> str | None:
     return None
 
 
-def _read_controller(ck: Checker, models: tuple[PartialModel, ...] | None) -> ControllerSpec | None:
+def _read_controller(ck: Checker, models: tuple[PartialModel, ...] | None, io: tuple[int, int] = (1, 1)
+                     ) -> ControllerSpec | None:
     base = ("controller",)
     if ck.section(base, base) is None:
         return None
     ok = ck.complete(base, base)
     Qs: list[np.ndarray | None] = []
     qv = ck.get(base + ("Q",))
+    m_in = io[0]
+    tracked = _read_tracked(ck, base + ("tracked",), io[1]) if "tracked" in ck.get(base) else None
+    if "tracked" in ck.get(base) and tracked is None:
+        ok = False
+    pt = len(tracked) if tracked is not None else io[1]
     what_q = ("a weight per augmented model (size n_i+1): a number, a diagonal list, a full matrix, "
-              "{state: q, integral: q}, or a list of these with one per partial model")
+              "{state: q, integral: q}, or a list of these with one per partial model") if pt == 1 else (
+              f"a weight per augmented model (size n_i+{pt}: the states, then {pt} integrators): a number, a "
+              "diagonal list, a full matrix, {state: q, integral: q}, or a list of these with one per partial model")
     if models is None or qv is MISSING:
         ok = False
     else:
-        shared = [_weight(qv, m.n + 1) for m in models]
+        shared = [_weight(qv, m.n + pt, pt) for m in models]
         if all(q is not None for q in shared):
             Qs = shared
             paths = [base + ("Q",)] * len(models)
         elif isinstance(qv, list) and len(qv) == len(models):
             paths = [base + ("Q", i) for i in range(len(models))]
             for i, m in enumerate(models):
-                q = _weight(qv[i], m.n + 1)
+                q = _weight(qv[i], m.n + pt, pt)
                 if q is None:
                     ck.fail(paths[i], f"is {kind(qv[i])}, which does not fit partial model {i} (n = {m.n})",
                             what_q)
                 Qs.append(q)
         else:
-            sizes = ", ".join(str(m.n + 1) for m in models)
+            sizes = ", ".join(str(m.n + pt) for m in models)
             ck.fail(base + ("Q",), f"is {kind(qv)}, which does not fit every partial model (sizes {sizes})",
                     what_q)
             paths = []
@@ -742,23 +912,10 @@ def _read_controller(ck: Checker, models: tuple[PartialModel, ...] | None) -> Co
             elif msg := _psd_problem(q, strict=False):
                 ck.fail(p, f"{msg} (for partial model {i})", "Q symmetric positive semidefinite")
                 ok = False
-    rv = ck.get(base + ("R",))
-    R = None
-    if rv is not MISSING:
-        r = rv
-        if isinstance(r, list) and len(r) == 1:  # [r] or [[r]]: a 1x1 matrix
-            r = r[0][0] if isinstance(r[0], list) and len(r[0]) == 1 else r[0]
-        if isinstance(rv, list) and not is_number(r):
-            ck.fail(base + ("R",), f"is {kind(rv)}, not a 1x1 matrix", "R > 0 (one input: a positive finite number)")
-        elif not is_finite(r):
-            ck.fail(base + ("R",), f"is {kind(r)}", "R > 0 (one input: a positive finite number)")
-        elif r <= 0:
-            ck.fail(base + ("R",), f"is {number_text(r)}, not positive definite", "R > 0")
-        else:
-            R = to_float(r)
-    u_min = ck.number(base + ("u_min",), what="a finite lower input limit")
-    u_max = ck.number(base + ("u_max",), what="a finite upper input limit")
-    u0 = ck.number(base + ("u_initial",), what="a finite initial input")
+    R = _read_input_weight(ck, base + ("R",), m_in)
+    u_min = _read_input_value(ck, base + ("u_min",), m_in, "a finite lower input limit")
+    u_max = _read_input_value(ck, base + ("u_max",), m_in, "a finite upper input limit")
+    u0 = _read_input_value(ck, base + ("u_initial",), m_in, "a finite initial input")
     limit = 1e9
     if "input_limit" in ck.get(base):
         limit = ck.number(base + ("input_limit",), low=0.0, low_open=True, high=1e30,
@@ -769,37 +926,136 @@ def _read_controller(ck: Checker, models: tuple[PartialModel, ...] | None) -> Co
                               what="a number of samples >= 1 (invalid samples before u_safe)")
     u_safe = None
     if "u_safe" in ck.get(base):
-        u_safe = ck.number(base + ("u_safe",), what="a finite safe input within [u_min, u_max]")
+        u_safe = _read_input_value(ck, base + ("u_safe",), m_in, "a finite safe input within [u_min, u_max]")
         if u_safe is None:
             ok = False
-    if u_min is not None and u_max is not None and u_min >= u_max:
+    if u_min is not None and u_max is not None and m_in > 1:  # input by input, the first wrong one named
+        ok = _check_input_limits(ck, base, u_min, u_max, u0, u_safe) and ok
+    elif u_min is not None and u_max is not None and u_min >= u_max:
         ck.fail(base + ("u_max",), f"u_max = {u_max:g} is not above u_min = {u_min:g}", "u_min < u_max")
         ok = False
     elif u0 is not None and u_min is not None and u_max is not None and not u_min <= u0 <= u_max:
         ck.fail(base + ("u_initial",), f"is {u0:g}, outside the limits", f"u_initial in [{u_min:g}, {u_max:g}]")
         ok = False
-    if u_safe is not None and u_min is not None and u_max is not None and u_min < u_max \
+    if m_in == 1 and u_safe is not None and u_min is not None and u_max is not None and u_min < u_max \
             and not u_min <= u_safe <= u_max:
         ck.fail(base + ("u_safe",), f"is {u_safe:g}, outside the limits", f"u_safe in [{u_min:g}, {u_max:g}]")
         ok = False
-    if not ok or None in (R, u_min, u_max, u0, limit, max_hold) or len(Qs) != len(models or ()):
+    if not ok or any(v is None for v in (R, u_min, u_max, u0, limit, max_hold)) or len(Qs) != len(models or ()):
         return None
-    return ControllerSpec(tuple(Qs), R, u_min, u_max, u0, limit, max_hold, u_safe)  # type: ignore[arg-type]
+    return ControllerSpec(tuple(Qs), R, u_min, u_max, u0, limit, max_hold, u_safe, tracked)  # type: ignore[arg-type]
 
 
-def _check_stabilisable(ck: Checker, models: tuple[PartialModel, ...], T: float) -> None:
+def _read_tracked(ck: Checker, p: tuple[Any, ...], outputs: int) -> tuple[int, ...] | None:
+    """controller.tracked: increasing indices of the outputs that the integrators regulate."""
+    value = ck.get(p)
+    what = f"a list of increasing output indices in [0, {outputs - 1}] (the rows of C_i the integrators regulate)"
+    if not isinstance(value, list) or not value:
+        ck.fail(p, f"is {kind(value)}", what)
+        return None
+    out: list[int] = []
+    for j in range(len(value)):
+        k = ck.integer(p + (j,), low=0, high=outputs - 1, what=what)
+        if k is None:
+            return None
+        if out and k <= out[-1]:
+            ck.fail(p + (j,), f"index {k} is not above the one before ({out[-1]})", what)
+            return None
+        out.append(k)
+    return tuple(out)
+
+
+def _read_input_weight(ck: Checker, p: tuple[Any, ...], m: int) -> float | np.ndarray | None:
+    """controller.R: r > 0 with one input (also [r] or [[r]]); with m inputs r I, a diagonal of m numbers or an
+    m x m symmetric positive definite matrix."""
+    rv = ck.get(p)
+    if rv is MISSING:
+        return None
+    if m > 1:
+        what = f"R > 0: a number (r I), {m} positive numbers (a diagonal) or a {m} x {m} positive definite matrix"
+        if is_number(rv):
+            r = ck.number(p, low=0.0, low_open=True, what=what)
+            return None if r is None else r * np.eye(m)
+        if isinstance(rv, list) and len(rv) == m and all(not isinstance(x, list) for x in rv):
+            d = _read_vector(ck, p, m, "input weight")
+            if d is not None and d.min() <= 0:
+                ck.fail(p + (int(np.argmin(d)),), f"is {number_text(float(d.min()))}, not positive", what)
+                return None
+            return None if d is None else np.diag(d)
+        M = ck.matrix(p, what)
+        if M is None:
+            return None
+        if M.shape != (m, m):
+            ck.fail(p, f"is {M.shape[0]}x{M.shape[1]}", what)
+            return None
+        if msg := _psd_problem(M, strict=True):
+            ck.fail(p, msg, what)
+            return None
+        return M
+    r = rv
+    if isinstance(rv, list) and len(rv) == 1:  # [r] or [[r]]: a 1x1 matrix
+        r = r[0][0] if isinstance(r[0], list) and len(r[0]) == 1 else r[0]
+    if isinstance(rv, list) and not is_number(r):
+        ck.fail(p, f"is {kind(rv)}, not a 1x1 matrix", "R > 0 (one input: a positive finite number)")
+    elif not is_finite(r):
+        ck.fail(p, f"is {kind(r)}", "R > 0 (one input: a positive finite number)")
+    elif r <= 0:
+        ck.fail(p, f"is {number_text(r)}, not positive definite", "R > 0")
+    else:
+        return to_float(r)
+    return None
+
+
+def _read_input_value(ck: Checker, p: tuple[Any, ...], m: int, what: str) -> float | np.ndarray | None:
+    """A value in units of u: a number with one input; with m inputs a number (every input) or m numbers."""
+    value = ck.get(p)
+    if value is MISSING:
+        return None
+    if m == 1:
+        return ck.number(p, what=what)
+    if is_number(value):
+        v = ck.number(p, what=what)
+        return None if v is None else np.full(m, v)
+    return _read_vector(ck, p, m, "input value", f" ({what}, one per input)")
+
+
+def _check_input_limits(ck: Checker, base: tuple[str, ...], u_min: np.ndarray, u_max: np.ndarray,
+                        u0: np.ndarray | None, u_safe: np.ndarray | None) -> bool:
+    """u_min < u_max and u_initial, u_safe within them, input by input (m > 1)."""
+    for key, v in (("u_max", u_max), ("u_initial", u0), ("u_safe", u_safe)):
+        if v is None:
+            continue
+        bad = np.flatnonzero(v <= u_min if key == "u_max" else (v < u_min) | (v > u_max))
+        if len(bad):
+            j = int(bad[0])
+            path = base + (key,) + ((j,) if isinstance(ck.get(base + (key,)), list) else ())
+            if key == "u_max":
+                ck.fail(path, f"u_max = {v[j]:g} is not above u_min = {u_min[j]:g} for input {j}", "u_min < u_max")
+            else:
+                ck.fail(path, f"is {v[j]:g} for input {j}, outside the limits",
+                        f"{key} in [{u_min[j]:g}, {u_max[j]:g}]")
+            return False
+    return True
+
+
+def _check_stabilisable(ck: Checker, models: tuple[PartialModel, ...], T: float,
+                        tracked: tuple[int, ...] | None = None) -> None:
     """Every augmented pair (A_ai, B_ai) of eq. (5) stabilisable: the PBH test of mmdesign.model
-    on the modes on or outside the unit circle."""
+    on the modes on or outside the unit circle. With fewer inputs than tracked outputs no pair is
+    (the design refuses that with what to change: mmdesign.design.mimo)."""
+    integrators = models[0].outputs if tracked is None else len(tracked)
+    if models[0].inputs < integrators:
+        return
     for i, m in enumerate(models):
         p = ("partial_models", i)
         with np.errstate(all="ignore"):
-            A, B = augmented_pair(m, T)
+            A, B = augmented_pair(m, T, tracked)
             if not (np.all(np.isfinite(A)) and np.all(np.isfinite(B))):
                 ck.fail(p, f"the augmented pair (A_a{i}, B_a{i}) overflows (T C_i A_i is not finite)",
                         "entries of A_i, B_i, C_i and T of moderate size")
                 continue
             try:
-                modes = augmented_modes(m)
+                modes = augmented_modes(m, integrators)
             except np.linalg.LinAlgError:
                 ck.fail(p + ("A",), "has eigenvalues that cannot be computed", "a matrix of moderate entries")
                 continue
@@ -818,8 +1074,11 @@ def _check_stabilisable(ck: Checker, models: tuple[PartialModel, ...], T: float)
 
 
 def _read_scenarios(ck: Checker, models: tuple[PartialModel, ...] | None,
-                    base: tuple[str, ...] = ("scenarios",)) -> tuple[Scenario, ...] | None:
-    """The list of scenarios at ``base`` (``scenarios``, or ``campaign.scenarios``)."""
+                    base: tuple[str, ...] = ("scenarios",),
+                    channels: tuple[int, int, int] | None = (1, 1, 1)) -> tuple[Scenario, ...] | None:
+    """The list of scenarios at ``base`` (``scenarios``, or ``campaign.scenarios``). ``channels`` (m, p_t, q)
+    are the sizes of a disturbance, a reference and a fault magnitude (None: unknown, not checked)."""
+    m, pt, q = channels if channels is not None else (None, None, None)
     value = ck.get(base)
     if value is None or value is MISSING:  # 'scenarios:' with nothing under it: no scenario
         return ()
@@ -855,13 +1114,13 @@ def _read_scenarios(ck: Checker, models: tuple[PartialModel, ...] | None,
             good = good and description is not None
         steps = ck.integer(p + ("steps",), low=1, high=MAX_STEPS,
                            what=f"an integer number of steps in [1, {MAX_STEPS}]")
-        ref = _read_reference(ck, p + ("reference",), steps)
+        ref = _read_reference(ck, p + ("reference",), steps, pt)
         fault = disturbance = None
         if sc.get("fault") is not None:
-            fault = _read_fault(ck, p + ("fault",), steps)
+            fault = _read_fault(ck, p + ("fault",), steps, size=q)
             good = good and fault is not None
         if sc.get("disturbance") is not None:
-            disturbance = _read_fault(ck, p + ("disturbance",), steps, ("scenarios", "*", "disturbance"))
+            disturbance = _read_fault(ck, p + ("disturbance",), steps, ("scenarios", "*", "disturbance"), m)
             good = good and disturbance is not None
         noise = ck.number(p + ("noise_std",), low=0.0, what="a noise standard deviation >= 0") \
             if "noise_std" in sc else 0.0
@@ -879,15 +1138,16 @@ def _read_scenarios(ck: Checker, models: tuple[PartialModel, ...] | None,
     return tuple(out) if ok else None
 
 
-def _read_reference(ck: Checker, p: tuple[Any, ...], steps: int | None
+def _read_reference(ck: Checker, p: tuple[Any, ...], steps: int | None, size: int | None = 1
                     ) -> tuple[tuple[tuple[int, float], ...], tuple[int, ...]] | None:
-    """The reference list: ([k_start, y_c] pairs, the ramp of each entry in samples, 0 for a step)."""
+    """The reference list: ([k_start, y_c] pairs, the ramp of each entry in samples, 0 for a step). With
+    ``size`` > 1 tracked outputs y_c is a tuple of that many numbers (a number: the same for every one)."""
     value = ck.get(p)
     if value is MISSING:
         return None
     what = "a list of [k_start, y_c] pairs (or [k_start, y_c, ramp]) with increasing k_start, the first at k = 0"
     if is_number(value):  # a constant reference
-        y = ck.number(p, what="a finite reference value y_c")
+        y = _read_sized(ck, p, size, "a finite reference value y_c", "reference", "tracked output")
         return None if y is None else (((0, y),), (0,))
     if not isinstance(value, list) or not value:
         ck.fail(p, f"is {kind(value)}", what)
@@ -899,7 +1159,7 @@ def _read_reference(ck: Checker, p: tuple[Any, ...], steps: int | None
             ck.fail(p + (j,), f"is {kind(entry)}", "a pair [k_start, y_c] or a triple [k_start, y_c, ramp]")
             return None
         k = ck.integer(p + (j, 0), low=0, high=MAX_STEPS, what="an integer sample index k_start >= 0")
-        y = ck.number(p + (j, 1), what="a finite reference value y_c")
+        y = _read_sized(ck, p + (j, 1), size, "a finite reference value y_c", "reference", "tracked output")
         ramp = 0
         if len(entry) == 3:
             ramp = ck.integer(p + (j, 2), low=1, high=MAX_STEPS, what="a ramp duration >= 1 sample")
@@ -923,9 +1183,23 @@ def _read_reference(ck: Checker, p: tuple[Any, ...], steps: int | None
     return tuple(out), tuple(ramps)
 
 
+def _read_sized(ck: Checker, p: tuple[Any, ...], size: int | None, what: str, noun: str, per: str
+                ) -> float | tuple[float, ...] | None:
+    """A number (``size`` 1), or with ``size`` > 1 a number (the same for all) or ``size`` numbers, as a tuple;
+    ``size`` None (the sizes are unknown: another section is invalid) takes either unchecked."""
+    value = ck.get(p)
+    if size == 1 or (is_number(value) and size is not None) or (size is None and not isinstance(value, list)):
+        v = ck.number(p, what=what)
+        return v if size in (1, None) or v is None else (v,) * size
+    n = size if size is not None else (len(value) if isinstance(value, list) and value else 1)
+    vec = _read_vector(ck, p, n, noun, f" (one per {per})")
+    return None if vec is None else tuple(float(x) for x in vec)
+
+
 def _read_fault(ck: Checker, p: tuple[Any, ...], steps: int | None,
-                pattern: tuple[str, ...] = ("scenarios", "*", "fault")) -> FaultSignal | None:
-    """A fault signal (``fault``), or an input disturbance of the same shapes (``disturbance``)."""
+                pattern: tuple[str, ...] = ("scenarios", "*", "fault"), size: int | None = 1) -> FaultSignal | None:
+    """A fault signal (``fault``), or an input disturbance of the same shapes (``disturbance``); ``size`` is
+    the number of magnitudes (sensor faults q, or inputs m)."""
     d = ck.section(p, pattern)
     if d is None:
         return None
@@ -943,7 +1217,8 @@ def _read_fault(ck: Checker, p: tuple[Any, ...], steps: int | None,
                 ok = False
     hi = (steps - 1) if steps else MAX_STEPS
     start = ck.integer(p + ("start",), low=0, high=hi, what=f"a start sample inside the run, in [0, {hi}]")
-    mag = ck.number(p + ("magnitude",), what="a finite fault magnitude")
+    per = "sensor fault" if pattern[-1] == "fault" else "input"
+    mag = _read_sized(ck, p + ("magnitude",), size, "a finite fault magnitude", "magnitude", per)
     kw: dict[str, Any] = {}
     if "stop" in d:
         kw["stop"] = ck.integer(p + ("stop",), low=(start or 0) + 1, high=MAX_STEPS,
@@ -962,17 +1237,24 @@ def _read_fault(ck: Checker, p: tuple[Any, ...], steps: int | None,
     return FaultSignal(shape, start, mag, **kw)
 
 
-def _read_operating_point(ck: Checker, p: tuple[Any, ...], n: int, C: np.ndarray) -> OperatingPoint | None:
-    """operating_point: {u, x, y} of a partial model of order n: x defaults to zeros, y to C x0."""
+def _read_operating_point(ck: Checker, p: tuple[Any, ...], n: int, C: np.ndarray, m: int = 1
+                          ) -> OperatingPoint | None:
+    """operating_point: {u, x, y} of a partial model of order n (C its p x n output matrix, m inputs):
+    x defaults to zeros, y to C x0; u and y are numbers with one input / output, else m- / p-vectors."""
     d = ck.section(p, ("partial_models", "*", "operating_point"))
     if d is None or "u" not in d:
         return None
-    u0 = ck.number(p + ("u",), what="the operating point's input u0")
+    u0 = ck.number(p + ("u",), what="the operating point's input u0") if m == 1 \
+        else _read_vector(ck, p + ("u",), m, "input", " (u0, one per input)")
     x0 = np.zeros(n) if "x" not in d else _read_vector(ck, p + ("x",), n, "state", " (x0, the model's order)")
     if x0 is None:
         return None
-    y0 = ck.number(p + ("y",), what="the operating point's output y0") if "y" in d \
-        else float(C @ x0)
+    if C.shape[0] == 1:
+        y0 = ck.number(p + ("y",), what="the operating point's output y0") if "y" in d \
+            else float(C[0] @ x0)
+    else:
+        y0 = _read_vector(ck, p + ("y",), C.shape[0], "output", " (y0, one per output)") if "y" in d \
+            else C @ x0
     if u0 is None or y0 is None:
         return None
     return OperatingPoint(u0, x0, y0)

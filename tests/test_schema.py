@@ -19,7 +19,7 @@ from mmdesign.spec import parse_spec
 from mmdesign.yamlpos import load_located
 
 from .conftest import ROOT, SPECS
-from .test_spec import MINIMAL, SISO_ONLY, WRONG_TYPE, mutate
+from .test_spec import MINIMAL, WRONG_TYPE, mutate
 
 SHIPPED_SCHEMA = ROOT / "mmdesign" / "spec.schema.json"
 DOC = ROOT / "docs" / "spec.md"
@@ -204,8 +204,7 @@ STRUCTURAL = [
     ("center not a number", "[0.0, 1.0]", "[0.0, 'a']"),
     ("wrong structure", "activation:\n", "activation: [1]\nx:\n"),
     ("wrong structure", "  R: 1.0", "  R: [[1, 2]]"),
-] + [(f"wrong type {new.strip()}", old, new) for old, new, *_ in WRONG_TYPE] \
-  + [(f"SISO only {new.strip()}", old, new) for old, new, *_ in SISO_ONLY]
+] + [(f"wrong type {new.strip()}", old, new) for old, new, *_ in WRONG_TYPE]
 
 CHECK_ONLY = {
     # (old, new): why the schema cannot reject it
@@ -213,6 +212,8 @@ CHECK_ONLY = {
     ("    steps: 100", "    steps: 100.0"): "JSON Schema's integer is a number with no fractional part: 100.0 is 100",
     ("[0.0, 1.0]", "[0.0, 1.0, 2.0]"): "one center per partial model: a count that depends on another key",
     ("    B: [[1.0], [0.5]]", "    B: [[1.0], [0.5], [2.0]]"): "B has n_i rows, n_i being A_i's size",
+    ("    B: [[1.0]]", "    B: [[1.0, 2.0]]"): "the same number of inputs m in every partial model: a count tied to "
+                                               "another model's B",
     ("[[0.2, 0.1], [0.0, 0.3]]", "[[0.2, 0.1], [0.0]]"): "rows of equal length (a ragged matrix)",
     ("[[0.2, 0.1], [0.0, 0.3]]", "[[0.2, 0.1]]"): "A_i square: its row count equals its row length",
     ("  Q: {state: 1.0, integral: 0.1}", "  Q: [[[1, 2], [2, 1]], {state: 1.0, integral: 0.1}]"):

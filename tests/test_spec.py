@@ -412,18 +412,18 @@ def test_matrix_mixing_rows_and_numbers():
            "square matrix", message="the other rows are lists")
 
 
-SISO_ONLY = [  # also in tests/test_schema.py
-    ("    B: [[1.0]]", "    B: [[1.0, 2.0]]", "partial_models[0].B", 5, "one input column"),
-    ("    B: [[1.0], [0.5]]", "    B: [[1.0, 2.0], [0.5, 1.0]]", "partial_models[1].B", 8, "one input column"),
+MIXED_CHANNELS = [  # B n_i x m and C p x n_i (issue 19), with the same m and p in every partial model
+    ("    B: [[1.0]]", "    B: [[1.0, 2.0]]", "partial_models[1].B", 8, "the same number of inputs"),
+    ("    B: [[1.0], [0.5]]", "    B: [[1.0, 2.0], [0.5, 1.0]]", "partial_models[1].B", 8, "the same number of inputs"),
     ("    B: [[1.0], [0.5]]", "    B: [[1.0, 0.5]]", "partial_models[1].B", 8, "a column"),
-    ("    C: [[1.0]]", "    C: [[1], [2]]", "partial_models[0].C", 6, "one output row"),
+    ("    C: [[1.0]]", "    C: [[1], [2]]", "partial_models[1].C", 9, "the same number of outputs"),
     ("    C: [[1.0, 0.0]]", "    C: [[1.0], [0.0]]", "partial_models[1].C", 9, "a row"),
-    ("    C: [[1.0, 0.0]]", "    C: [[1.0, 0.0], [0.0, 1.0]]", "partial_models[1].C", 9, "one output row"),
+    ("    C: [[1.0, 0.0]]", "    C: [[1.0, 0.0], [0.0, 1.0]]", "partial_models[1].C", 9, "the same number of outputs"),
 ]
 
 
-@pytest.mark.parametrize("old, new, path, line, expected", SISO_ONLY)
-def test_siso_only(old, new, path, line, expected):
+@pytest.mark.parametrize("old, new, path, line, expected", MIXED_CHANNELS)
+def test_every_partial_model_has_the_same_inputs_and_outputs(old, new, path, line, expected):
     expect(mutate(old, new), path, line, expected, col=8)
 
 

@@ -18,6 +18,7 @@ from .synthesis import choose_synthesis
 from .uimo import ObserverGains, SolverFailure, bound_explanation, largest_feasible, solve_lmi, solve_structured
 from .pimo import solve_filtered, solve_pimo
 from .uimo_fast import solve_lmi_reduced
+from .mimo import synthesize_mimo
 
 SOLVERS = {"lmi": solve_lmi, "structured": solve_structured, "lmi_reduced": solve_lmi_reduced,
            "pimo": solve_pimo, "filtered": solve_filtered}
@@ -81,7 +82,10 @@ def design_observer(mm: Multimodel, synthesis: str | None = None) -> ObserverGai
 
 
 def synthesize(spec: Spec) -> Design:
-    """Controller bank (4)-(6), observer gains (23)-(25) and their certificate; no detector yet."""
+    """Controller bank (4)-(6), observer gains (23)-(25) and their certificate; no detector yet. A MIMO
+    spec (issue 19) gets a :class:`.mimo.MimoDesign` (docs/method.md, "MIMO")."""
+    if not spec.is_siso:
+        return synthesize_mimo(spec)  # type: ignore[return-value]
     mm = build_multimodel(spec)
     bank = design_bank(mm)
     synthesis, reason = choose_synthesis(mm)

@@ -20,33 +20,42 @@ def _plain(x: Any) -> Any:
     return x
 
 
+def _column(v: np.ndarray) -> Any:
+    """A gain as a matrix: a vector (one output) as its column, a MIMO gain as it is."""
+    return _plain(v.reshape(-1, 1) if v.ndim == 1 else v)
+
+
 def design_record(d: Design) -> dict[str, Any]:
-    """The fields of design.json; matrices are nested lists, numbers round-trip (repr)."""
+    """The fields of design.json; matrices are nested lists, numbers round-trip (repr). A MIMO design's
+    gains are matrices ((n + q) x p for S, W, K-bar, E-bar; m x (n_i + p_t) for K), and it records
+    m, p, q and the tracked outputs."""
     mm, g = d.mm, d.observer
-    return {
+    mimo = {} if d.spec.is_siso else {"inputs": d.spec.inputs, "outputs": d.spec.outputs,
+                                      "faults": d.spec.faults, "tracked": list(d.spec.tracked)}
+    return {**mimo,
         "name": d.spec.name,
         "tool_version": __version__,
         "spec_sha256": d.spec.sha256,
         "sampling_time": mm.T,
         "orders": list(d.spec.orders),
-        "F": mm.F,
+        "F": _plain(mm.F),
         "centers": mm.centers.tolist(),
-        "sigma": mm.sigma,
+        "sigma": _plain(mm.sigma),
         "alpha": g.alpha,
         "alpha_requested": "max" if d.alpha_requested is None else d.alpha_requested,
         "synthesis": g.synthesis,
         "X": _plain(g.X),
-        "S": _plain(g.S.reshape(-1, 1)),
-        "W": _plain(g.W.reshape(-1, 1)),
-        "Kbar": _plain(g.Kbar.reshape(-1, 1)),
-        "Ebar": _plain(g.Ebar.reshape(-1, 1)),
+        "S": _column(g.S),
+        "W": _column(g.W),
+        "Kbar": _column(g.Kbar),
+        "Ebar": _column(g.Ebar),
         "Abar": _plain(mm.Abar),
-        "Bbar": _plain(mm.Bbar.reshape(-1, 1)),
-        "Tbar": _plain(mm.Tbar.reshape(-1, 1)),
+        "Bbar": _column(mm.Bbar),
+        "Tbar": _column(mm.Tbar),
         "Cbar": [_plain(c) for c in mm.Cbar],
         "K": [_plain(b.K) for b in d.bank],
         "k_x": [_plain(b.k_x) for b in d.bank],
-        "k_e": [b.k_e for b in d.bank],
+        "k_e": [_plain(b.k_e) for b in d.bank],
         "controller_poles": [[_plain(complex(p)) for p in b.poles] for b in d.bank],
         "controller_spectral_radius": [b.spectral_radius for b in d.bank],
         "certificate": {k: _plain(v) for k, v in d.certificate.as_dict().items()},
@@ -85,10 +94,16 @@ def summary(d: Design) -> str:
         if det.arming == "evidence":
             lines.append(f"detector arming: on evidence, after {det.settle} samples in a row with the settling lags "
                          f"within {det.arm_bound:.3g}; calibrated on {det.calibration_plants} plants")
+    if not d.spec.is_siso:
+        lines.insert(1, f"MIMO: m = {d.spec.inputs} inputs, p = {d.spec.outputs} outputs (tracked "
+                        f"{list(d.spec.tracked)}), q = {d.spec.faults} sensor faults; E-bar by (32)-(33), "
+                        "rank condition (31) and observability checked")
     for i, b in enumerate(d.bank):
         poles = ", ".join(f"{p.real:.4g}{p.imag:+.3g}j" if abs(p.imag) > 1e-12 else f"{p.real:.4g}" for p in b.poles)
-        lines.append(f"controller {i}: K = [{', '.join(f'{k:.6g}' for k in b.K)}], "
-                     f"rho = {b.spectral_radius:.4g}, poles {poles}")
+        gains = ", ".join(f"{k:.6g}" for k in np.ravel(b.K))
+        lines.append(f"controller {i}: K = [{gains}]" + ("" if b.K.ndim == 1 else f" ({b.K.shape[0]}x{b.K.shape[1]}, "
+                                                           "by rows)")
+                     + f", rho = {b.spectral_radius:.4g}, poles {poles}")
     return "\n".join(lines)
 
 
@@ -108,6 +123,9 @@ def load_design(path, spec) -> Design:
     from .lq import design_bank
     from .uimo import ObserverGains
 
+    if not spec.is_siso:
+        raise UsageError("--design: reading a MIMO design.json back is not implemented yet (issue 19); "
+                         "run without --design")
     path = Path(path)
     file = path / "design.json" if path.is_dir() else path
     try:

@@ -7,6 +7,8 @@ A solver's status is never trusted. Before the gains are used, this checks:
 * every block of (23) for i, j = 1..Nm is positive definite;
 * every vertex error matrix N_ij = (I + E C-bar_i) A-bar - K C-bar_j (eqs. (22), (25), (42))
   satisfies N_ij' X N_ij < (1 - 2 alpha) X, hence spectral radius < sqrt(1 - 2 alpha) < 1.
+
+The same checks certify a MIMO design (mmdesign.design.mimo), with matrix E-bar, S-bar, K-bar.
 """
 from __future__ import annotations
 
@@ -48,10 +50,17 @@ class Certificate:
         return d
 
 
+def _gain_times(G: np.ndarray, C: np.ndarray) -> np.ndarray:
+    """G C-bar: an outer product for one output (G a column, C-bar_i a row), a matrix product for p > 1."""
+    return np.outer(G, C) if G.ndim == 1 else G @ C
+
+
 def vertex_matrices(mm: Multimodel, g: ObserverGains) -> list[list[np.ndarray]]:
-    """N_ij = (I + E C-bar_i) A-bar - K-bar C-bar_j: i weighs mu(nu_k), j weighs mu(nu_{k-1})."""
-    eye = np.eye(mm.n + 1)
-    return [[(eye + np.outer(g.Ebar, Ci)) @ mm.Abar - np.outer(g.Kbar, Cj) for Cj in mm.Cbar] for Ci in mm.Cbar]
+    """N_ij = (I + E C-bar_i) A-bar - K-bar C-bar_j: i weighs mu(nu_k), j weighs mu(nu_{k-1}). The same
+    for a MIMO multimodel (mmdesign.model_mimo), whose E-bar and K-bar are (n + q) x p."""
+    eye = np.eye(mm.Abar.shape[0])
+    return [[(eye + _gain_times(g.Ebar, Ci)) @ mm.Abar - _gain_times(g.Kbar, Cj) for Cj in mm.Cbar]
+            for Ci in mm.Cbar]
 
 
 def certify(mm: Multimodel, g: ObserverGains) -> Certificate:
@@ -66,8 +75,11 @@ def certify(mm: Multimodel, g: ObserverGains) -> Certificate:
         raise DesignError(f"X-bar is not positive definite (lambda_min = {lam_X[0]:.3g})")
     Tb = mm.Tbar
     unknown_input = g.synthesis not in PI_KINDS  # (24) is the UIMO's decoupling; E-bar = 0 otherwise
-    eq = (max(float(np.max(np.abs(X @ Tb + g.S * float(Ci @ Tb)))) for Ci in mm.Cbar) / (lam_X[-1] * mm.T)
-          if unknown_input else 0.0)
+    if g.S.ndim == 2:  # MIMO: S-bar (n + q) x p, C-bar_i T-bar = T F (p x q)
+        eq = max(float(np.max(np.abs(X @ Tb + g.S @ (Ci @ Tb)))) for Ci in mm.Cbar) / (lam_X[-1] * mm.T)
+    else:
+        eq = (max(float(np.max(np.abs(X @ Tb + g.S * float(Ci @ Tb)))) for Ci in mm.Cbar) / (lam_X[-1] * mm.T)
+              if unknown_input else 0.0)
     lmi_min, lmi_rel, dec_min, rho_max = np.inf, np.inf, np.inf, 0.0
     for row in vertex_matrices(mm, g):
         for N in row:

@@ -1,0 +1,312 @@
+"""MIMO specs (issue 19): m inputs, p outputs, q sensor faults, through spec -> model -> design -> reference.
+
+The fast tests use a small two-model spec (m = p = q = 2); the three-tank benchmark
+(specs/three_tank.yaml: m = 2, p = 3, q = 3) designs in about 15 s and is marked slow.
+Every SISO spec keeps its types and its generated C (tests/test_codegen.py, the golden test).
+"""
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mmdesign.cli import main
+from mmdesign.design import synthesize
+from mmdesign.design.certificate import vertex_matrices
+from mmdesign.design.mimo import MimoDesign, ebar_general
+from mmdesign.errors import DesignError, SpecError
+from mmdesign.model_mimo import activations_mimo
+from mmdesign.reference_mimo import simulate_mimo
+from mmdesign.spec import load_spec, parse_spec
+
+SPECS = Path(__file__).resolve().parent.parent / "specs"
+
+# Line numbers: 4-6 model 0, 7-9 model 1, 10 activation, 11 fault, 13-18 controller, 20-24 the scenario.
+DUO = """\
+name: duo
+sampling_time: 1.0
+partial_models:
+  - A: [[0.5, 0.1], [0.0, 0.6]]
+    B: [[1.0, 0.2], [0.1, 0.8]]
+    C: [[1.0, 0.0], [0.0, 1.0]]
+  - A: [[0.7, 0.0], [0.1, 0.4]]
+    B: [[0.5, 0.4], [0.0, 0.6]]
+    C: [[1.0, 0.0], [0.5, 1.0]]
+activation: {variable: u, centers: [[0, 0], [0.3, 0.3]], sigma: [0.15, 0.2]}
+fault: {F: [[1, 0], [0, 1]]}
+observer: {decay_rate: 0.1}
+controller:
+  Q: {state: 1.0, integral: 0.1}
+  R: [1.0, 2.0]
+  u_min: -5
+  u_max: [5, 4]
+  u_initial: 0
+supervisor: {hysteresis: 0.1}
+scenarios:
+  - name: run
+    steps: 300
+    reference: [[0, [0.5, 0.2]], [60, [0.8, 0.6], 10]]
+    fault: {shape: step, start: 120, magnitude: [0.1, -0.05]}
+"""
+
+
+def duo(old: str = "", new: str = ""):
+    assert old in DUO
+    return parse_spec(DUO.replace(old, new, 1), "duo.yaml")
+
+
+def problem(old: str, new: str) -> str:
+    with pytest.raises(SpecError) as exc:
+        duo(old, new)
+    lines = str(exc.value).splitlines()
+    assert len(lines) == 1, lines  # one located line
+    return lines[0]
+
+
+@pytest.fixture(scope="module")
+def duo_design() -> MimoDesign:
+    return synthesize(duo())
+
+
+# --------------------------------------------------------------------------- spec
+
+def test_a_mimo_spec_reads_with_its_sizes_and_matrix_forms():
+    s = duo()
+    assert (s.inputs, s.outputs, s.faults, s.tracked, s.is_siso) == (2, 2, 2, (0, 1), False)
+    assert s.partial_models[0].B.shape == (2, 2) and s.partial_models[1].C.shape == (2, 2)
+    assert s.activation.center_matrix.tolist() == [[0, 0], [0.3, 0.3]] and s.activation.sigma == (0.15, 0.2)
+    np.testing.assert_array_equal(s.controller.R, np.diag([1.0, 2.0]))
+    np.testing.assert_array_equal(s.controller.u_min, [-5, -5])
+    np.testing.assert_array_equal(s.controller.u_max, [5, 4])
+    assert s.controller.Q[0].shape == (4, 4) and np.diag(s.controller.Q[1]).tolist() == [1.0, 1.0, 0.1, 0.1]
+    sc = s.scenarios[0]
+    assert sc.reference_signal().shape == (300, 2) and sc.reference_signal()[69].tolist() == [0.8, 0.6]
+    assert sc.reference_signal()[64, 0] == pytest.approx(0.5 + 0.3 * 5 / 10)
+    assert sc.fault_signal()[120].tolist() == [0.1, -0.05] and sc.fault_signal()[119].tolist() == [0, 0]
+
+
+def test_every_shipped_siso_spec_keeps_its_scalar_types():
+    for path in sorted(SPECS.glob("*.yaml")):
+        s = load_spec(path)
+        if path.stem == "three_tank":
+            continue
+        assert s.is_siso and isinstance(s.F, float) and isinstance(s.controller.R, float), path
+        assert all(m.B.ndim == 1 and m.C.ndim == 1 for m in s.partial_models), path
+        assert all(isinstance(c, float) for c in s.activation.centers) and isinstance(s.activation.sigma, float)
+        assert all(isinstance(v, float) for sc in s.scenarios for _, v in sc.reference), path
+
+
+@pytest.mark.parametrize("old, new, where, expected", [
+    ("fault: {F: [[1, 0], [0, 1]]}", "fault: {F: [[1, 2], [2, 4]]}", "duo.yaml:11:", "rank condition (31)"),
+    ("fault: {F: [[1, 0], [0, 1]]}", "fault: {F: [[1, 0, 0], [0, 1, 0]]}", "duo.yaml:11:", "rank condition (31)"),
+    ("fault: {F: [[1, 0], [0, 1]]}", "fault: {F: 1.0}", "duo.yaml:11:", "a 2 x q matrix F"),
+    ("fault: {F: [[1, 0], [0, 1]]}", "fault: {F: [[1, 0]]}", "duo.yaml:11:", "2 rows, one per output"),
+    ("centers: [[0, 0], [0.3, 0.3]]", "centers: [[0, 0], [1]]", "duo.yaml:10:", "2 coordinates"),
+    ("centers: [[0, 0], [0.3, 0.3]]", "centers: [[0, 0], [0, 0]]", "duo.yaml:10:", "distinct centers"),
+    ("sigma: [0.15, 0.2]", "sigma: [0.5, 0.6, 1]", "duo.yaml:10:", "2 dispersions"),
+    ("sigma: [0.15, 0.2]", "sigma: [0.5, -1]", "duo.yaml:10:", "a dispersion sigma > 0"),
+    ("R: [1.0, 2.0]", "R: [[1, 0, 0], [0, 1, 0], [0, 0, 1]]", "duo.yaml:15:", "2 x 2 positive definite"),
+    ("R: [1.0, 2.0]", "R: [[1, 2], [2, 1]]", "duo.yaml:15:", "2 x 2 positive definite"),
+    ("u_max: [5, 4]", "u_max: [5, 4, 3]", "duo.yaml:17:", "2 input values"),
+    ("u_max: [5, 4]", "u_max: [5, -6]", "duo.yaml:17:", "u_min < u_max"),
+    ("u_initial: 0", "u_initial: [0, 4.5]", "duo.yaml:18:", "u_initial in [-5, 4]"),
+    ("[0, [0.5, 0.2]]", "[0, [0.5, 0.2, 1]]", "duo.yaml:23:", "2 references (one per tracked output)"),
+    ("magnitude: [0.1, -0.05]", "magnitude: [0.1]", "duo.yaml:24:", "2 magnitudes (one per sensor fault)"),
+    ("    B: [[0.5, 0.4], [0.0, 0.6]]", "    B: [[0.5], [0.0]]", "duo.yaml:8:", "the same number of inputs"),
+    ("    C: [[1.0, 0.0], [0.5, 1.0]]", "    C: [[1.0, 0.0]]", "duo.yaml:9:", "the same number of outputs"),
+    ("    C: [[1.0, 0.0], [0.5, 1.0]]", "    C: [[1.0, 0.0], [2.0, 0.0]]", "duo.yaml:7:", "cannot be stabilised"),
+    ("  Q: {state: 1.0, integral: 0.1}", "  Q: {state: 1.0, integral: 0.1}\n  tracked: [1, 0]", "duo.yaml:15:",
+     "increasing output indices"),
+])
+def test_a_wrong_mimo_shape_is_one_located_line(old, new, where, expected):
+    line = problem(old, new)
+    assert line.startswith(where) and expected in line.split(", expected ", 1)[1] + line, line
+
+
+def test_a_number_still_means_one_output_and_one_fault():
+    s = parse_spec(DUO.replace("fault: {F: [[1, 0], [0, 1]]}", "fault: {F: [[2.0]]}").replace(
+        "    C: [[1.0, 0.0], [0.0, 1.0]]", "    C: [[1.0, 0.0]]").replace("    C: [[1.0, 0.0], [0.5, 1.0]]", "    C: [[1.0, 0.5]]")
+        .replace("[0.5, 0.2]", "0.5").replace("[0.8, 0.6]", "0.8").replace("[0.1, -0.05]", "0.1"), "miso.yaml")
+    assert (s.inputs, s.outputs, s.faults, s.F) == (2, 1, 1, 2.0) and not s.is_siso
+
+
+# --------------------------------------------------------------------------- model
+
+def test_activations_in_r_m_are_normalised_gaussians_with_one_dispersion_per_input():
+    c, sig = np.array([[0.0, 0.0], [1.0, 1.0]]), np.array([0.5, 0.6])
+    nu = np.array([0.3, 0.8])
+    w = np.exp(-np.sum(((nu - c) / sig) ** 2, axis=1))
+    np.testing.assert_allclose(activations_mimo(nu, c, sig), w / w.sum(), rtol=1e-14)
+    assert activations_mimo(np.array([1e6, -1e6]), c, sig).sum() == pytest.approx(1.0)  # no underflow
+
+
+# --------------------------------------------------------------------------- design
+
+def test_a_mimo_design_is_certified_with_e_bar_solving_30(duo_design):
+    d, mm, g = duo_design, duo_design.mm, duo_design.observer
+    assert g.Ebar.shape == (mm.n + mm.q, mm.p) and g.Kbar.shape == (mm.n + mm.q, mm.p)
+    for C in mm.Cbar:  # (30): T-bar + E-bar C-bar_i T-bar = 0, and (24)
+        assert np.abs(mm.Tbar + g.Ebar @ C @ mm.Tbar).max() < 1e-12
+        assert np.abs(g.X @ mm.Tbar + g.S @ C @ mm.Tbar).max() < 1e-9 * np.abs(g.X).max()
+    rho = max(np.abs(np.linalg.eigvals(N)).max() for row in vertex_matrices(mm, g) for N in row)
+    assert rho < np.sqrt(1 - 2 * g.alpha) and d.certificate.max_spectral_radius == pytest.approx(rho)
+    for b, A, B in zip(d.bank, mm.Aa, mm.Ba):
+        assert b.K.shape == (2, A.shape[0]) and np.abs(np.linalg.eigvals(A - B @ b.K)).max() < 1
+        assert np.linalg.matrix_rank(b.k_e) == 2
+
+
+def test_e_bar_uses_the_free_part_of_32_when_there_are_more_outputs_than_faults():
+    s = parse_spec(DUO.replace("fault: {F: [[1, 0], [0, 1]]}", "fault: {F: [[1], [1]]}")
+                   .replace("magnitude: [0.1, -0.05]", "magnitude: 0.1"), "duo.yaml")
+    d = synthesize(s)
+    E0, Pi = ebar_general(d.mm)
+    assert np.abs(Pi).max() > 0.1  # p = 2 > q = 1: Pi = I - F F^+ is a projector of rank 1
+    assert np.abs(d.observer.Ebar - E0).max() > 1e-6  # the solver used Phi
+    for C in d.mm.Cbar:
+        assert np.abs(d.mm.Tbar + d.observer.Ebar @ C @ d.mm.Tbar).max() < 1e-12
+
+
+def test_fewer_inputs_than_tracked_outputs_is_refused_with_what_to_change():
+    s = parse_spec(DUO.replace("    B: [[1.0, 0.2], [0.1, 0.8]]", "    B: [[1.0], [0.1]]")
+                   .replace("    B: [[0.5, 0.4], [0.0, 0.6]]", "    B: [[0.5], [0.3]]").replace("centers: [[0, 0], [0.3, 0.3]]", "centers: [0, 1]")
+                   .replace("sigma: [0.15, 0.2]", "sigma: 0.5").replace("R: [1.0, 2.0]", "R: 1.0")
+                   .replace("u_max: [5, 4]", "u_max: 5"), "simo.yaml")
+    with pytest.raises(DesignError, match=r"m = 1 input\(s\) for 2 tracked output\(s\).*controller.tracked"):
+        synthesize(s)
+    one = parse_spec(DUO.replace("    B: [[1.0, 0.2], [0.1, 0.8]]", "    B: [[1.0], [0.1]]")
+                     .replace("    B: [[0.5, 0.4], [0.0, 0.6]]", "    B: [[0.5], [0.3]]").replace("centers: [[0, 0], [0.3, 0.3]]",
+                                                                               "centers: [0, 1]")
+                     .replace("sigma: [0.15, 0.2]", "sigma: 0.5").replace("R: [1.0, 2.0]", "R: 1.0")
+                     .replace("u_max: [5, 4]", "u_max: 5")
+                     .replace("  Q: {state", "  tracked: [1]\n  Q: {state").replace("[0.5, 0.2]", "0.2")
+                     .replace("[0.8, 0.6]", "0.6"), "simo.yaml")
+    assert synthesize(one).bank[0].K.shape == (1, 3)  # tracking one of the two outputs designs
+
+
+def test_an_unstable_partial_model_is_refused_by_the_observability_condition():
+    with pytest.raises(DesignError, match="observability condition fails: partial model 1 has a pole of modulus"):
+        synthesize(duo("  - A: [[0.7, 0.0], [0.1, 0.4]]", "  - A: [[1.2, 0.0], [0.1, 0.4]]"))
+
+
+def test_a_single_model_whose_unstable_mode_only_the_faulty_sensors_see_is_refused():
+    single = DUO.split("  - A: [[0.7, 0.0]")[0] + DUO[DUO.index("activation:"):]
+    single = single.replace("centers: [[0, 0], [0.3, 0.3]]", "centers: [[0, 0]]").replace("[[0.5, 0.1], [0.0, 0.6]]",
+                                                                                      "[[1.05, 0.1], [0.0, 0.6]]")
+    with pytest.raises(DesignError, match=r"not observable from the fault-free outputs \(the pair \(A, Pi C\)"):
+        synthesize(parse_spec(single, "single.yaml"))
+
+
+@pytest.mark.parametrize("old, new, what", [
+    ("observer: {decay_rate: 0.1}", "observer: {decay_rate: 0.1, kind: pimo}", "observer.kind: pimo"),
+    ("observer: {decay_rate: 0.1}", "observer: {decay_rate: 0.1, synthesis: structured}", "synthesis: structured"),
+    ("sampling_time: 1.0", "sampling_time: 1.0\ncompensation: gated", "compensation: gated"),
+])
+def test_what_the_mimo_design_does_not_do_yet_is_refused(old, new, what):
+    with pytest.raises(DesignError, match=f"{what}.*not implemented for MIMO specs yet"):
+        synthesize(duo(old, new))
+
+
+# --------------------------------------------------------------------------- reference closed loop
+
+def test_the_mimo_loop_tracks_every_output_and_estimates_both_faults(duo_design):
+    sc = duo_design.spec.scenarios[0]
+    on = simulate_mimo(duo_design, sc, "always")
+    off = simulate_mimo(duo_design, sc, "off")
+    assert np.abs(on.f_hat[125:] - on.f[125:]).max() < 1e-9  # its own multimodel: exact after the step
+    assert np.abs(on.y_true[-20:] - on.y_ref[-20:]).max() < 1e-6  # compensated: the true outputs track
+    assert np.abs(off.y_meas[-20:] - off.y_ref[-20:]).max() < 1e-6  # nominal: the faulty measurements do
+    np.testing.assert_allclose(off.y_true[-1] - off.y_ref[-1], -np.array([0.1, -0.05]), atol=1e-6)
+    assert on.active[0] == 0 and on.active[-1] == 1  # the operating point moved to model 1's zone
+
+
+def test_the_mimo_loop_holds_on_a_perturbed_plant(duo_design):
+    """Against the multimodel with every A_i scaled by 0.97 and B_i by 1.1 (a plant it was not designed
+    on): without compensation the integrators track both measured outputs; with it they track the
+    compensated output y - F f-hat, and the true outputs are off by f-hat, which carries the model
+    error (the limit docs/method.md states for one sensor holds for p sensors too)."""
+    from mmdesign.model_mimo import build_mimo_multimodel, MimoPlant
+
+    s = duo_design.spec
+    perturbed = dataclasses.replace(s, partial_models=tuple(
+        dataclasses.replace(m, A=0.97 * m.A, B=1.1 * m.B) for m in s.partial_models))
+    plant = MimoPlant(build_mimo_multimodel(perturbed))
+    run = simulate_mimo(duo_design, s.scenarios[0], "always", plant=plant)
+    regulated = run.y_meas - run.f_hat @ s.Fm.T
+    assert np.abs(regulated[-20:] - run.y_ref[-20:]).max() < 1e-4
+    model_error = run.f_hat[-1] - run.f[-1]
+    assert np.abs(model_error).max() > 0.01  # the perturbation is not small
+    np.testing.assert_allclose(run.y_true[-1] - run.y_ref[-1], model_error, atol=1e-4)
+    off = simulate_mimo(duo_design, s.scenarios[0], "off", plant=plant)
+    assert np.abs(off.y_meas[-20:] - off.y_ref[-20:]).max() < 1e-4
+
+
+# --------------------------------------------------------------------------- the command line
+
+@pytest.mark.parametrize("argv", [
+    ["generate", "{spec}", "--out", "{tmp}/gen"],
+    ["verify", "{spec}"],
+    ["fmu", "{spec}", "--out", "{tmp}/x.fmu"],
+    ["report", "{spec}", "--out", "{tmp}/r.html"],
+    ["campaign", "{spec}", "--out", "{tmp}/c.md"],
+    ["simulate", "{spec}", "--backend", "c", "--out", "{tmp}/r.csv"],
+    ["linearize", "{spec}"],
+])
+def test_every_c_and_plant_verb_refuses_a_mimo_spec_in_one_line(tmp_path, capsys, argv):
+    spec = tmp_path / "duo.yaml"
+    spec.write_text(DUO)
+    code = main([a.format(spec=spec, tmp=tmp_path) for a in argv])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 3 and len(err) == 1 and "is not implemented yet (issue 19)" in err[0], err
+    assert not any(p.name != "duo.yaml" for p in tmp_path.iterdir())  # nothing written
+
+
+def test_check_design_and_simulate_run_on_a_mimo_spec(tmp_path, capsys):
+    spec = tmp_path / "duo.yaml"
+    spec.write_text(DUO)
+    assert main(["check", str(spec)]) == 0
+    assert main(["design", str(spec), "--out", str(tmp_path / "d")]) == 0
+    out = capsys.readouterr().out
+    assert "MIMO: m = 2 inputs, p = 2 outputs (tracked [0, 1]), q = 2 sensor faults" in out
+    import json
+
+    rec = json.loads((tmp_path / "d" / "design.json").read_text())
+    assert np.array(rec["Ebar"]).shape == (6, 2) and np.array(rec["K"][0]).shape == (2, 4)
+    assert main(["simulate", str(spec), "--out", str(tmp_path / "run.csv")]) == 0
+    header = (tmp_path / "run.csv").read_text().splitlines()[0].split(",")
+    assert header[:4] == ["k", "y_ref_0", "y_ref_1", "y_meas_0"] and "f_hat_1" in header
+
+
+# --------------------------------------------------------------------------- the three-tank benchmark
+
+@pytest.fixture(scope="module")
+def three_tank() -> MimoDesign:
+    return synthesize(load_spec(SPECS / "three_tank.yaml"))
+
+
+@pytest.mark.slow
+def test_three_tank_design_is_certified_within_its_decay_bound(three_tank):
+    mm, c = three_tank.mm, three_tank.certificate
+    assert (mm.m, mm.p, mm.q, mm.Nm, mm.n) == (2, 3, 3, 3, 9)
+    rho = max(np.abs(np.linalg.eigvals(m.A)).max() for m in three_tank.spec.partial_models)
+    assert c.alpha == 0.008 < (1 - rho ** 2) / 2 and c.max_spectral_radius < c.rate_bound
+    assert c.lmi_min_eig_relative > 1e-10 and c.equality_residual < 1e-12
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sensor", [0, 1, 2])
+def test_three_tank_each_sensor_fault_is_estimated_and_compensated(three_tank, sensor):
+    sc = three_tank.spec.scenario(f"fault_h{sensor + 1}")
+    on = simulate_mimo(three_tank, sc, "always")
+    start = sc.fault.start
+    M = np.asarray(sc.fault.magnitude)
+    err = np.abs(on.f_hat[start + 50:] - on.f[start + 50:]).max(axis=0)
+    assert err[sensor] < 0.05 * abs(M[sensor]) and np.all(err < 0.05 * np.abs(M).max())
+    tracked = list(three_tank.spec.tracked)
+    ref = on.y_ref[-1]
+    assert np.all(np.abs(on.y_true[-1, tracked] - ref) < 0.02 * np.abs(ref))  # within 2% of the references
+    off = simulate_mimo(three_tank, sc, "off")
+    if sensor in tracked:  # uncompensated, the faulty level's true value settles one fault away
+        j = tracked.index(sensor)
+        assert off.y_true[-1, sensor] - ref[j] == pytest.approx(-M[sensor], abs=0.05 * abs(M[sensor]))
