@@ -197,15 +197,19 @@ PARTIAL_MODEL = (
         "the plant's absolute coordinates: x_i(k+1) = x0 + A_i (x_i(k) - x0) + B_i (u(k) - u0), y_i(k) = y0 + "
         "C_i (x_i(k) - x0); see below", {"type": "object"}, default_doc="none: x_i(k+1) = A_i x_i + B_i u, "
         "y_i = C_i x_i (the paper's form)", symbol="(u0_i, x0_i, y0_i)", keys=(
-            Key("u", "number", "u0, the input of the operating point, in units of u", _num(), required=True,
-                symbol="u0_i", expected="the operating point's input u0"),
+            Key("u", "number, or m numbers", "u0, the input of the operating point, in units of u (one per input "
+                "with m > 1)", {"anyOf": [_num(), {"type": "array", "minItems": 2, "maxItems": MAX_INPUTS,
+                                                   "items": _num()}]}, required=True,
+                symbol="u0_i", expected="the operating point's input u0", check_only="m entries when a list"),
             Key("x", "list of n_i numbers", "x0, the state of the operating point (an equilibrium of the model at "
                 "u0); a bare number for n_i = 1", {"anyOf": [_num(), {"type": "array", "minItems": 1,
                                                                     "maxItems": MAX_ORDER, "items": _num()}]},
                 default_doc="zeros: the states are deviations from the operating point", symbol="x0_i",
                 check_only="n_i entries"),
-            Key("y", "number", "y0, the output of the operating point, in units of y", _num(),
-                default_doc="C_i x0", symbol="y0_i"),
+            Key("y", "number, or p numbers", "y0, the output of the operating point, in units of y (one per output "
+                "with p > 1)", {"anyOf": [_num(), {"type": "array", "minItems": 2, "maxItems": MAX_OUTPUTS,
+                                                   "items": _num()}]},
+                default_doc="C_i x0", symbol="y0_i", check_only="p entries when a list"),
         )),
     Key("initial_state", "list of n_i numbers", "x_i(0) of the scenarios that give no `x0`, in the model's own "
         "coordinates (the plant's absolute ones for a model at an operating point); a bare number for n_i = 1",

@@ -1,7 +1,7 @@
 """MIMO specs (issue 19): m inputs, p outputs, q sensor faults, through spec -> model -> design -> reference.
 
 The fast tests use a small two-model spec (m = p = q = 2); the three-tank benchmark
-(specs/three_tank.yaml: m = 2, p = 3, q = 3) designs in about 15 s and is marked slow.
+(specs/mimo/three_tank.yaml: m = 2, p = 3, q = 3) designs in about 15 s and is marked slow.
 Every SISO spec keeps its types and its generated C (tests/test_codegen.py, the golden test).
 """
 from __future__ import annotations
@@ -90,8 +90,6 @@ def test_a_mimo_spec_reads_with_its_sizes_and_matrix_forms():
 def test_every_shipped_siso_spec_keeps_its_scalar_types():
     for path in sorted(SPECS.glob("*.yaml")):
         s = load_spec(path)
-        if path.stem == "three_tank":
-            continue
         assert s.is_siso and isinstance(s.F, float) and isinstance(s.controller.R, float), path
         assert all(m.B.ndim == 1 and m.C.ndim == 1 for m in s.partial_models), path
         assert all(isinstance(c, float) for c in s.activation.centers) and isinstance(s.activation.sigma, float)
@@ -123,6 +121,23 @@ def test_every_shipped_siso_spec_keeps_its_scalar_types():
 def test_a_wrong_mimo_shape_is_one_located_line(old, new, where, expected):
     line = problem(old, new)
     assert line.startswith(where) and expected in line.split(", expected ", 1)[1] + line, line
+
+
+def test_the_three_tank_spec_is_valid_for_the_schema_and_lives_outside_the_siso_pipeline():
+    """specs/mimo/ holds the MIMO examples until their C exists: make generate, the golden test and the
+    firmware build take specs/*.yaml, and would refuse them (exit 3)."""
+    import json
+
+    import jsonschema
+
+    from mmdesign.yamlpos import load_located
+
+    path = SPECS / "mimo" / "three_tank.yaml"
+    schema = json.loads((SPECS.parent / "mmdesign" / "spec.schema.json").read_text())
+    jsonschema.Draft202012Validator(schema).validate(load_located(path.read_text()).data)
+    s = load_spec(path)
+    assert (s.inputs, s.outputs, s.faults, s.tracked) == (2, 3, 3, (0, 1)) and not s.is_siso
+    assert path.read_text().startswith("# yaml-language-server: $schema=../../mmdesign/spec.schema.json")
 
 
 def test_a_number_still_means_one_output_and_one_fault():
@@ -282,7 +297,7 @@ def test_check_design_and_simulate_run_on_a_mimo_spec(tmp_path, capsys):
 
 @pytest.fixture(scope="module")
 def three_tank() -> MimoDesign:
-    return synthesize(load_spec(SPECS / "three_tank.yaml"))
+    return synthesize(load_spec(SPECS / "mimo" / "three_tank.yaml"))
 
 
 @pytest.mark.slow

@@ -1,4 +1,4 @@
-# yaml-language-server: $schema=../mmdesign/spec.schema.json
+# yaml-language-server: $schema=../../mmdesign/spec.schema.json
 name: three_tank
 description: >-
   The three-tank benchmark (two pumps into tanks 1 and 2, Torricelli outflows 1 -> 3 -> 2 -> out,
