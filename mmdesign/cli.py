@@ -43,7 +43,7 @@ def _design(spec, args: argparse.Namespace | None = None, index: int = 0):
         paths = given if isinstance(given, list) else [given]
         return load_design(paths[index], spec)
     d = design(spec)
-    if d.detector is not None and not getattr(args, "force", False):
+    if d.detector is not None and spec.is_siso and not getattr(args, "force", False):
         check_detectable(d, d.detector, calibration_plant(spec))
     return d
 
@@ -202,16 +202,15 @@ def _simulate_mimo(args: argparse.Namespace, spec, scenario, mode: str) -> int:
         require_siso(spec, "a MIMO closed loop against a plant: section (simulate --plant)")
     if args.plot:
         require_siso(spec, "the plot of a MIMO run (simulate --plot)")
-    if mode == "gated":
-        require_siso(spec, "MIMO gated compensation (the detector)")
-    run = simulate_mimo(_design(spec, args), scenario, ftc=mode)
+    run = simulate_mimo(_design(_gated_spec(spec, mode), args), scenario, ftc=mode)
     cols = run.columns()
     with atomic_file(Path(args.out)) as tmp:
         with open(tmp, "w", newline="") as fh:
             w = csv.writer(fh)
             w.writerow(cols)
             for r in range(run.steps):
-                w.writerow([int(v[r]) if name in ("k", "active") else repr(float(v[r])) for name, v in cols.items()])
+                w.writerow([int(v[r]) if name in ("k", "active", "detected") else repr(float(v[r]))
+                            for name, v in cols.items()])
     print(f"wrote {args.out} ({scenario.steps} samples, backend python, compensation {mode}"
           + (" (the spec's)" if mode == spec.compensation else "") + ")")
     return 0

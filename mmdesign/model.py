@@ -177,14 +177,17 @@ class Multimodel:
         return int(self.Acf.shape[0])
 
 
+def state_blocks(models: Sequence[PartialModel]) -> tuple[tuple[slice, ...], int]:
+    """Where each x_i sits inside the stacked x_cf of eq. (8), and n = sum n_i."""
+    offsets = np.concatenate([[0], np.cumsum([m.n for m in models])]).astype(int)
+    return tuple(slice(int(a), int(b)) for a, b in zip(offsets[:-1], offsets[1:])), int(offsets[-1])
+
+
 def build_multimodel(spec: Spec) -> Multimodel:
     """Assemble the compact and augmented matrices of eqs. (5), (8)-(13) and (28)."""
     models = spec.partial_models
     T, F = spec.sampling_time, spec.F
-    sizes = [m.n for m in models]
-    offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(int)
-    n = int(offsets[-1])
-    blocks = tuple(slice(int(a), int(b)) for a, b in zip(offsets[:-1], offsets[1:]))
+    blocks, n = state_blocks(models)
     pairs = [augmented_pair(m, T) for m in models]
     Acf = block_diag(*[m.A for m in models])
     Bcf = np.concatenate([m.B for m in models])

@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from scipy.linalg import block_diag
 
-from .model import augmented_pair
+from .model import augmented_pair, state_blocks
 
 if TYPE_CHECKING:
     from .spec import Spec
@@ -73,10 +73,8 @@ def build_mimo_multimodel(spec: Spec) -> MimoMultimodel:
     """Assemble the compact and augmented matrices of eqs. (5), (8)-(13) and (28) in matrix form."""
     models = spec.partial_models
     T, F = spec.sampling_time, spec.Fm
-    sizes = [m.n for m in models]
-    offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(int)
-    n, q = int(offsets[-1]), F.shape[1]
-    blocks = tuple(slice(int(a), int(b)) for a, b in zip(offsets[:-1], offsets[1:]))
+    blocks, n = state_blocks(models)
+    q = F.shape[1]
     pairs = [augmented_pair(m, T, spec.tracked) for m in models]
     Acf = block_diag(*[m.A for m in models])
     Bcf = np.vstack([m.Bm for m in models])
@@ -122,6 +120,10 @@ class MimoPlant:
     """The multimodel (1), (3), (7) itself as the plant of a MIMO closed loop."""
 
     mm: MimoMultimodel
+
+    def initial_state(self, scenario) -> np.ndarray:
+        """x(0): the scenario's ``x0``, else each model's ``initial_state``, else zeros."""
+        return initial_mimo_state(self.mm.spec, scenario.x0)
 
     def output(self, x: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
         """y_true(k) = sum_i mu_i(u(k-1)) (C_i x_i(k) + c0_i), without the fault and the noise."""

@@ -14,6 +14,7 @@ from pathlib import Path
 from .build import build_library
 from .codegen import render
 from .calibrate import calibrated, calibration_plant
+from .calibrate_mimo import calibrated_mimo
 from .design import Design, synthesize
 from .design.artifact import design_json
 from .detectability import check_detectable
@@ -21,14 +22,15 @@ from .errors import VerifyError
 from .fmu import committed_sources
 from .outputs import atomic_dir
 from .report import render_report
-from .spec import Spec
+from .spec import Spec, require_siso
 from .verify import verify_design
 
 
 def design(spec: Spec) -> Design:
     """The certified design of a spec (stage 3), its detector calibrated on the reference closed
-    loop (stage 4b) when compensation is 'gated'."""
-    return calibrated(synthesize(spec))
+    loop (stage 4b) when compensation is 'gated' (a MIMO spec's per-fault detectors: calibrate_mimo)."""
+    d = synthesize(spec)
+    return calibrated(d) if spec.is_siso else calibrated_mimo(d)  # type: ignore[arg-type]
 
 
 def generate(spec: Spec, out: Path, verify: bool = True, force: bool = False, firmware: Path | None = None) -> str:
@@ -36,7 +38,9 @@ def generate(spec: Spec, out: Path, verify: bool = True, force: bool = False, fi
     ``modelDescription.xml`` and ``<name>_fmi2.c`` and, when verified, ``report.html``); return a
     summary. ``firmware``: the firmware.json whose figures the report, the README and the header show.
 
-    A gated design whose detector misses its own scenarios' faults is refused unless ``force``."""
+    A gated design whose detector misses its own scenarios' faults is refused unless ``force``. A MIMO spec
+    is refused before any work (exit 3): its C does not exist yet (issue 19)."""
+    require_siso(spec, "MIMO C generation")
     d = design(spec)
     if d.detector is not None and not force:
         check_detectable(d, d.detector, calibration_plant(spec))

@@ -4,7 +4,8 @@ One call of :func:`controller_step_mimo` is one sample k, in the blocks of ``ref
 (docs/method.md, "Timing of one sample k"; "MIMO" for the matrix forms):
 
 1. x-hat(k) = z(k) - E-bar (y(k) - c(k)), eq. (14); f-hat(k) = its last q entries
-2. y~(k) = y(k) - F f-hat(k) (compensation always) or y(k) (off)
+2. y~(k) = y(k) - F f-hat(k) (compensation always), y(k) (off), or y(k) - F c(k) (gated: c_j(k) =
+   f-hat_j(k) - b_s,j while fault j's detector reports it, else 0; mmdesign.detector_mimo)
 3. e_i(k) = e_i(k-1) + T (y_c(k) - y~_t(k)) on the p_t tracked outputs, eq. (4)
 4. u_i(k) = -K_xi x-hat_i(k) - K_ei e_i(k) (+ u0_i + K_xi x0_i at an operating point), eq. (46)
 5. supervisor (argmin J(k-1), hysteresis, dwell; or the blend), conditional integration when the
@@ -15,7 +16,7 @@ One call of :func:`controller_step_mimo` is one sample k, in the blocks of ``ref
 7. J_i(k): 1 - mu_i(u(k)), or (50) of the Euclidean norm ||e_pi(k)||^2 of the vector error
 8. z(k+1) = P(k+1) w + K-bar (y(k) - C-bar(k) x-hat(k) - c(k)), P(k+1) = I + E-bar C-bar(k+1)
 
-Not yet for MIMO: gated compensation (the detector), the sensor-loss guard, manual mode.
+Not yet for MIMO: the sensor-loss guard, manual mode, the evidence arming of the detector.
 """
 from __future__ import annotations
 
@@ -24,7 +25,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .design.mimo import MimoDesign
-from .model_mimo import MimoPlant, activations_mimo, initial_mimo_state, mimo_offsets
+from .detector import STATE_SIZE
+from .detector_mimo import step_detectors
+from .model_mimo import MimoPlant, activations_mimo, mimo_offsets
 from .spec import Scenario
 from .switching import uses_cost
 
@@ -41,6 +44,9 @@ class MimoState:
     since: int
     S: np.ndarray  # Nm discounted sums of (50)
     J: np.ndarray  # Nm criteria J_i(k-1)
+    det: np.ndarray  # STATE_SIZE x q: every fault's detector (mmdesign.detector)
+    ref_prev: np.ndarray | None = None  # y_c(k-1), None at k = 0
+    changes: float = 0.0  # reference changes so far (the detectors' settle restarts at each)
 
 
 @dataclass(frozen=True)
@@ -55,6 +61,7 @@ class MimoOutput:
     J: np.ndarray
     saturated: bool
     held: bool
+    detected: int = 0  # bit j: fault j's detector reports a fault (isolation)
 
 
 def _ctrl_u(d: MimoDesign, key: str) -> np.ndarray:
@@ -86,7 +93,8 @@ def initial_state_mimo(d: MimoDesign) -> MimoState:
     c = sum(mu[i] * c0[i] for i in range(mm.Nm))
     z = xbar + d.observer.Ebar @ (y_eq - c)
     J = np.zeros(mm.Nm) if uses_cost(sup.criterion) else 1.0 - mu
-    return MimoState(z, np.zeros((mm.Nm, len(mm.tracked))), u0, np.zeros(mm.q), 0, sup.dwell, np.zeros(mm.Nm), J)
+    return MimoState(z, np.zeros((mm.Nm, len(mm.tracked))), u0, np.zeros(mm.q), 0, sup.dwell, np.zeros(mm.Nm), J,
+                     np.zeros((STATE_SIZE, mm.q)))
 
 
 def _pinv(M: np.ndarray) -> np.ndarray:
@@ -95,7 +103,7 @@ def _pinv(M: np.ndarray) -> np.ndarray:
 
 def controller_step_mimo(d: MimoDesign, s: MimoState, y: np.ndarray, y_ref: np.ndarray, ftc: str = "always"
                          ) -> tuple[MimoState, MimoOutput]:
-    """One sample k of the MIMO controller (module docstring); ``ftc`` 'always' or 'off'."""
+    """One sample k of the MIMO controller (module docstring); ``ftc`` 'always', 'off' or 'gated'."""
     mm, ctrl, sup = d.mm, d.spec.controller, d.spec.supervisor
     n, T, Nm = mm.n, mm.T, mm.Nm
     a_off, c0 = mimo_offsets(d.spec)
@@ -107,12 +115,20 @@ def controller_step_mimo(d: MimoDesign, s: MimoState, y: np.ndarray, y_ref: np.n
     xhat = s.z - d.observer.Ebar @ (y - c_prev)
     f_hat = xhat[n:]
 
-    # 2. regulated output, eqs. (47)-(49)
-    y_tilde = y - mm.F @ f_hat if ftc == "always" else np.array(y, dtype=float)
+    # 2. detectors and regulated output, eqs. (47)-(49)
+    y_ref = np.asarray(y_ref, dtype=float)
+    changed = s.ref_prev is not None and float(np.max(np.abs(y_ref - s.ref_prev))) > d.spec.detector.reference_tolerance
+    changes = s.changes + (1.0 if changed else 0.0)
+    det_next, detected = s.det, np.zeros(mm.q, dtype=int)
+    if ftc == "gated":
+        det_next, detected, comp = step_detectors(d.detector, s.det, f_hat, y, changes)
+        y_tilde = y - mm.F @ comp
+    else:
+        y_tilde = y - mm.F @ f_hat if ftc == "always" else np.array(y, dtype=float)
     yt = y_tilde[list(mm.tracked)]
 
     # 3. integral errors, eq. (4), one per tracked output
-    delta_e = T * (np.asarray(y_ref, dtype=float) - yt)
+    delta_e = T * (y_ref - yt)
     e_new = s.e + delta_e[None, :]
 
     # 4. local laws, eq. (46)
@@ -166,8 +182,9 @@ def controller_step_mimo(d: MimoDesign, s: MimoState, y: np.ndarray, y_ref: np.n
     y_now = mm.F @ f_hat + sum(mu_prev[i] * c[i] for i in range(Nm))
     z_next = w + d.observer.Ebar @ (C_next @ w) + d.observer.Kbar @ (y - y_now)
 
-    s_next = MimoState(z_next, e_next, u, f_hat.copy(), active, since, S_next, J_next)
-    return s_next, MimoOutput(u, f_hat.copy(), active, xhat, u_i, J_next, saturated, windup)
+    s_next = MimoState(z_next, e_next, u, f_hat.copy(), active, since, S_next, J_next, det_next, y_ref.copy(), changes)
+    mask = int(sum(int(v) << j for j, v in enumerate(detected)))
+    return s_next, MimoOutput(u, f_hat.copy(), active, xhat, u_i, J_next, saturated, windup, mask)
 
 
 @dataclass
@@ -184,6 +201,7 @@ class MimoTrajectory:
     xhat: np.ndarray  # steps x (n + q)
     x: np.ndarray  # steps x n
     meta: dict = field(default_factory=dict)
+    detected: np.ndarray | None = None  # steps: the bit mask of the faults detected (gated runs)
 
     @property
     def steps(self) -> int:
@@ -196,6 +214,8 @@ class MimoTrajectory:
             a = getattr(self, name)
             cols.update({f"{name}_{j}": a[:, j] for j in range(a.shape[1])})
         cols["active"] = self.active
+        if self.detected is not None:
+            cols["detected"] = self.detected
         cols.update({f"xhat_{j}": self.xhat[:, j] for j in range(self.xhat.shape[1])})
         cols.update({f"x_{j}": self.x[:, j] for j in range(self.x.shape[1])})
         return cols
@@ -208,9 +228,10 @@ def _as_columns(a: np.ndarray, width: int) -> np.ndarray:
 
 def simulate_mimo(d: MimoDesign, scenario: Scenario, ftc: str = "always", plant: MimoPlant | None = None
                   ) -> MimoTrajectory:
-    """The reference closed loop of a scenario against the multimodel itself (or ``plant``)."""
-    if ftc not in ("always", "off"):
-        raise ValueError(f"compensation {ftc!r}: MIMO runs take 'always' or 'off' (gated is not implemented yet)")
+    """The reference closed loop of a scenario against the multimodel itself, or ``plant`` (anything with
+    ``initial_state(scenario)``, ``output(x, u_prev)`` and ``update(x, u)``, as :class:`MimoPlant`)."""
+    if ftc == "gated" and d.detector is None:
+        raise ValueError("compensation 'gated' needs a calibrated detector (a spec with compensation: gated)")
     mm = d.mm
     plant = plant or MimoPlant(mm)
     steps = scenario.steps
@@ -218,9 +239,9 @@ def simulate_mimo(d: MimoDesign, scenario: Scenario, ftc: str = "always", plant:
     f = _as_columns(scenario.fault_signal(), mm.q)
     dist = _as_columns(scenario.disturbance_signal(), mm.m)
     noise = _as_columns(scenario.noise_signal(mm.p), mm.p)
-    x = initial_mimo_state(d.spec, scenario.x0)
+    x = plant.initial_state(scenario)
     s = initial_state_mimo(d)
-    rows: dict[str, list] = {k: [] for k in ("y_meas", "y_true", "u", "f_hat", "active", "xhat", "x")}
+    rows: dict[str, list] = {k: [] for k in ("y_meas", "y_true", "u", "f_hat", "active", "xhat", "x", "detected")}
     for k in range(steps):
         y_true = plant.output(x, s.u_prev)
         y_meas = y_true + mm.F @ f[k] + noise[k]
@@ -228,8 +249,9 @@ def simulate_mimo(d: MimoDesign, scenario: Scenario, ftc: str = "always", plant:
         s, out = controller_step_mimo(d, s, y_meas, y_ref[k], ftc)
         x = plant.update(x, out.u + dist[k])
         for key, v in (("y_meas", y_meas), ("y_true", y_true), ("u", out.u), ("f_hat", out.f_hat),
-                       ("active", out.active), ("xhat", out.xhat)):
+                       ("active", out.active), ("xhat", out.xhat), ("detected", out.detected)):
             rows[key].append(v)
     return MimoTrajectory(y_ref, np.array(rows["y_meas"]), np.array(rows["y_true"]), np.array(rows["u"]), f,
                           np.array(rows["f_hat"]), np.array(rows["active"], dtype=int), np.array(rows["xhat"]),
-                          np.array(rows["x"]), {"backend": "python", "scenario": scenario.name, "ftc": ftc})
+                          np.array(rows["x"]), {"backend": "python", "scenario": scenario.name, "ftc": ftc},
+                          np.array(rows["detected"], dtype=int) if ftc == "gated" else None)

@@ -216,11 +216,13 @@ def test_a_single_model_whose_unstable_mode_only_the_faulty_sensors_see_is_refus
 @pytest.mark.parametrize("old, new, what", [
     ("observer: {decay_rate: 0.1}", "observer: {decay_rate: 0.1, kind: pimo}", "observer.kind: pimo"),
     ("observer: {decay_rate: 0.1}", "observer: {decay_rate: 0.1, synthesis: structured}", "synthesis: structured"),
-    ("sampling_time: 1.0", "sampling_time: 1.0\ncompensation: gated", "compensation: gated"),
+    ("sampling_time: 1.0", "sampling_time: 1.0\ncompensation: gated\ndetector: {arming: evidence}", "arming: evidence"),
 ])
 def test_what_the_mimo_design_does_not_do_yet_is_refused(old, new, what):
+    from mmdesign.pipeline import design
+
     with pytest.raises(DesignError, match=f"{what}.*not implemented for MIMO specs yet"):
-        synthesize(duo(old, new))
+        design(duo(old, new))
 
 
 # --------------------------------------------------------------------------- reference closed loop
@@ -255,6 +257,26 @@ def test_the_mimo_loop_holds_on_a_perturbed_plant(duo_design):
     np.testing.assert_allclose(run.y_true[-1] - run.y_ref[-1], model_error, atol=1e-4)
     off = simulate_mimo(duo_design, s.scenarios[0], "off", plant=plant)
     assert np.abs(off.y_meas[-20:] - off.y_ref[-20:]).max() < 1e-4
+
+
+def test_gated_compensation_detects_and_isolates_each_fault_of_the_duo():
+    """One detector per fault estimate: a step on sensor 0 sets bit 0 only, on sensor 1 bit 1 only, in
+    the sample it appears; the compensated loop then tracks both true outputs."""
+    from mmdesign.pipeline import design
+
+    text = DUO.replace("sampling_time: 1.0", "sampling_time: 1.0\ncompensation: gated\ndetector: {settle: 20}")
+    text = text.replace("    fault: {shape: step, start: 120, magnitude: [0.1, -0.05]}",
+                        "    noise_std: 0.002\n    fault: {shape: step, start: 120, magnitude: [0.1, -0.05]}")
+    d = design(parse_spec(text, "duo.yaml"))
+    assert len(d.detector) == 2 and all(det.calibration_runs == 3 for det in d.detector)
+    base = d.spec.scenarios[0]
+    quiet = simulate_mimo(d, dataclasses.replace(base, fault=None), "gated")
+    assert not quiet.detected.any()  # no false alarm
+    for j, M in ((0, (0.1, 0.0)), (1, (0.0, -0.05))):
+        run = simulate_mimo(d, dataclasses.replace(base, fault=dataclasses.replace(base.fault, magnitude=M)), "gated")
+        onset = int(np.flatnonzero(run.detected)[0])
+        assert 120 <= onset < 130 and set(run.detected.tolist()) == {0, 1 << j}, (j, set(run.detected.tolist()))
+        assert np.abs(run.y_true[-20:] - run.y_ref[-20:]).max() < 0.01
 
 
 # --------------------------------------------------------------------------- the command line
@@ -297,7 +319,61 @@ def test_check_design_and_simulate_run_on_a_mimo_spec(tmp_path, capsys):
 
 @pytest.fixture(scope="module")
 def three_tank() -> MimoDesign:
-    return synthesize(load_spec(SPECS / "mimo" / "three_tank.yaml"))
+    from mmdesign.pipeline import design
+
+    return design(load_spec(SPECS / "mimo" / "three_tank.yaml"))
+
+
+class Torricelli:
+    """The three-tank plant the spec's models linearise (a test's plant, not the tool's: the MIMO plant:
+    section is not implemented yet). Levels h1, h2, h3 in cm, pump flows Q1 (tank 1), Q2 (tank 2) in ml/s,
+    outflows q = az Sn sgn(dh) sqrt(2 g |dh|) from tank 1 to 3, 3 to 2, and 2 out; RK4 over T = 5 s."""
+
+    A, SN, AZ, G = 154.0, 0.5, (0.5, 0.5, 0.675), 981.0
+
+    def __init__(self, scale: float = 1.0):
+        self.scale = scale  # every outflow coefficient times this: a plant the design was not made on
+
+    def f(self, h: np.ndarray, u: np.ndarray) -> np.ndarray:
+        q = [self.scale * a * self.SN * np.sign(dh) * np.sqrt(2 * self.G * abs(dh))
+             for a, dh in zip(self.AZ, (h[0] - h[2], h[2] - h[1], max(h[1], 0.0)))]
+        return np.array([u[0] - q[0], u[1] + q[1] - q[2], q[0] - q[1]]) / self.A
+
+    def equilibrium(self, u) -> np.ndarray:
+        from scipy.optimize import fsolve
+
+        return fsolve(lambda h: self.f(h, np.asarray(u, dtype=float)), np.array([30.0, 16.0, 23.0]), xtol=1e-13)
+
+    def initial_state(self, scenario) -> np.ndarray:
+        return self.equilibrium([30.0, 30.0])
+
+    def output(self, x: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
+        return x.copy()
+
+    def update(self, x: np.ndarray, u: np.ndarray, steps: int = 8) -> np.ndarray:
+        dt = 5.0 / steps
+        for _ in range(steps):
+            k1 = self.f(x, u)
+            k2 = self.f(x + dt / 2 * k1, u)
+            k3 = self.f(x + dt / 2 * k2, u)
+            k4 = self.f(x + dt * k3, u)
+            x = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        return x
+
+
+def test_the_three_tank_models_are_the_zoh_linearisation_of_the_torricelli_plant():
+    from scipy.linalg import expm
+
+    plant = Torricelli()
+    for m in load_spec(SPECS / "mimo" / "three_tank.yaml").partial_models:
+        u0, x0 = np.asarray(m.operating_point.u), m.operating_point.x
+        np.testing.assert_allclose(plant.equilibrium(u0), x0, rtol=1e-8)
+        eps = 1e-6
+        Ac = np.column_stack([(plant.f(x0 + e, u0) - plant.f(x0 - e, u0)) / (2 * eps) for e in eps * np.eye(3)])
+        Bc = np.column_stack([(plant.f(x0, u0 + e) - plant.f(x0, u0 - e)) / (2 * eps) for e in eps * np.eye(2)])
+        M = expm(np.block([[Ac, Bc], [np.zeros((2, 5))]]) * 5.0)
+        np.testing.assert_allclose(m.A, M[:3, :3], atol=1e-8)
+        np.testing.assert_allclose(m.B, M[:3, 3:], atol=1e-8)
 
 
 @pytest.mark.slow
@@ -312,16 +388,57 @@ def test_three_tank_design_is_certified_within_its_decay_bound(three_tank):
 @pytest.mark.slow
 @pytest.mark.parametrize("sensor", [0, 1, 2])
 def test_three_tank_each_sensor_fault_is_estimated_and_compensated(three_tank, sensor):
+    """Compensation always. Noise-free, f-hat is within 5% of every fault from 50 samples after the step
+    (exactly the fault: the plant is the multimodel); with the spec's 0.05 cm noise the UIMO's f-hat takes
+    all of it (docs/method.md, "Observer kinds"), and its mean from there is within 5%."""
     sc = three_tank.spec.scenario(f"fault_h{sensor + 1}")
+    start, M = sc.fault.start, np.asarray(sc.fault.magnitude)
+    clean = simulate_mimo(three_tank, dataclasses.replace(sc, noise_std=0.0), "always")
+    err = np.abs(clean.f_hat[start + 50:] - clean.f[start + 50:]).max(axis=0)
+    assert np.all(err < 0.05 * abs(M[sensor]))
     on = simulate_mimo(three_tank, sc, "always")
-    start = sc.fault.start
-    M = np.asarray(sc.fault.magnitude)
-    err = np.abs(on.f_hat[start + 50:] - on.f[start + 50:]).max(axis=0)
-    assert err[sensor] < 0.05 * abs(M[sensor]) and np.all(err < 0.05 * np.abs(M).max())
+    mean_err = np.abs(on.f_hat[start + 50:].mean(axis=0) - M)
+    assert np.all(mean_err < 0.05 * abs(M[sensor]))
     tracked = list(three_tank.spec.tracked)
     ref = on.y_ref[-1]
-    assert np.all(np.abs(on.y_true[-1, tracked] - ref) < 0.02 * np.abs(ref))  # within 2% of the references
+    assert np.all(np.abs(on.y_true[-50:, tracked] - ref).max(axis=0) < 0.02 * np.abs(ref))  # within 2%
     off = simulate_mimo(three_tank, sc, "off")
     if sensor in tracked:  # uncompensated, the faulty level's true value settles one fault away
         j = tracked.index(sensor)
         assert off.y_true[-1, sensor] - ref[j] == pytest.approx(-M[sensor], abs=0.05 * abs(M[sensor]))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sensor", [0, 1, 2])
+def test_three_tank_each_sensor_fault_is_detected_and_isolated_within_10_samples(three_tank, sensor):
+    """Gated (the spec's mode), with 0.05 cm noise on every level: the fault's own bit only, and from it
+    the compensation brings both tracked levels back within 2% of their references."""
+    sc = three_tank.spec.scenario(f"fault_h{sensor + 1}")
+    run = simulate_mimo(three_tank, sc, "gated")
+    onset = int(np.flatnonzero(run.detected)[0])
+    assert sc.fault.start <= onset < sc.fault.start + 10
+    assert set(run.detected.tolist()) == {0, 1 << sensor}  # isolated: no other sensor flagged
+    tracked, ref = list(three_tank.spec.tracked), run.y_ref[-1]
+    assert np.all(np.abs(run.y_true[-50:, tracked] - ref).max(axis=0) < 0.02 * np.abs(ref))
+
+
+@pytest.mark.slow
+def test_three_tank_tracking_through_three_zones_raises_no_alarm(three_tank):
+    run = simulate_mimo(three_tank, three_tank.spec.scenario("tracking"), "gated")
+    assert not run.detected.any() and set(run.active.tolist()) == {0, 1, 2}
+    assert np.all(np.abs(run.y_true[-1, [0, 1]] - run.y_ref[-1]) < 0.02 * run.y_ref[-1])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scale", [1.0, 0.9])
+def test_three_tank_tracks_the_torricelli_plant_without_compensation(three_tank, scale):
+    """Against the nonlinear plant (and the plant with every outflow 10% smaller), not the multimodel:
+    the integrators track the measured levels; f-hat then carries the linearisation error (about
+    0.3-0.6 cm on the nominal plant, 7-10 cm on the perturbed one), which is why gated compensation
+    calibrated on the multimodel false-alarms there (docs/method.md, "MIMO")."""
+    plant = Torricelli(scale)
+    for name in ("tracking", "fault_h1"):
+        sc = three_tank.spec.scenario(name)
+        run = simulate_mimo(three_tank, sc, "off", plant=plant)
+        ref = run.y_ref[-1]
+        assert np.all(np.abs(run.y_meas[-50:, [0, 1]] - ref).max(axis=0) < 0.02 * ref), (name, scale)

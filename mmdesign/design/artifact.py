@@ -60,8 +60,15 @@ def design_record(d: Design) -> dict[str, Any]:
         "controller_spectral_radius": [b.spectral_radius for b in d.bank],
         "certificate": {k: _plain(v) for k, v in d.certificate.as_dict().items()},
         "compensation": d.spec.compensation,
-        "detector": None if d.detector is None else {k: _plain(v) for k, v in d.detector.as_dict().items()},
+        "detector": None if d.detector is None else _detector_record(d.detector),
     }
+
+
+def _detector_record(det: Any) -> Any:
+    """The detector's fields; a MIMO design's detectors as a list, one per fault."""
+    if isinstance(det, tuple):
+        return [_detector_record(one) for one in det]
+    return {k: _plain(v) for k, v in det.as_dict().items()}
 
 
 def design_json(d: Design) -> str:
@@ -85,7 +92,12 @@ def summary(d: Design) -> str:
                 "E-bar = 0, (24) does not apply"
                 + (f"; noise to f-hat: RMS gain <= {c.noise_gain:.4g} (certified)" if c.noise_gain is not None
                    else ""))]
-    if d.detector is not None:
+    if isinstance(d.detector, tuple):  # MIMO: one detector per fault
+        for j, det in enumerate(d.detector):
+            lines.append(f"detector of fault {j}: CUSUM drift nu = {det.nu:.4g}, threshold h = {det.h:.4g} (noise-driven "
+                         f"sigma_d = {det.sigma_d:.3g}, model error {det.nu_model:.3g}), settle {det.settle}, "
+                         f"re-arm {det.rearm}; {det.calibration_runs} fault-free calibration runs")
+    elif d.detector is not None:
         det = d.detector
         lines.append(f"detector: CUSUM drift nu = {det.nu:.4g}, threshold h = {det.h:.4g} (noise-driven sigma_d "
                      f"= {det.sigma_d:.3g}, model error {det.nu_model:.3g}), baseline lambda {det.forgetting:g}, "

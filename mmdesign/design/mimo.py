@@ -52,7 +52,8 @@ class MimoLqGain:
 
 @dataclass(frozen=True)
 class MimoDesign:
-    """A certified MIMO design: the counterpart of :class:`mmdesign.design.Design` (no detector yet)."""
+    """A certified MIMO design: the counterpart of :class:`mmdesign.design.Design`; ``detector`` holds one
+    calibrated detector per fault with compensation: gated (mmdesign.calibrate_mimo)."""
 
     spec: Spec
     mm: MimoMultimodel
@@ -61,7 +62,7 @@ class MimoDesign:
     certificate: Certificate
     alpha_requested: float | None
     synthesis_reason: str = ""
-    detector: None = None
+    detector: tuple | None = None  # tuple of mmdesign.detector.DetectorDesign, one per fault
 
 
 def require_inputs(spec: Spec) -> None:
@@ -229,9 +230,6 @@ def refuse_unsupported(spec: Spec) -> str:
     if obs.synthesis not in ("auto", "lmi"):
         raise DesignError(f"observer.synthesis: {obs.synthesis} is not implemented for MIMO specs yet (issue 19); "
                           "use synthesis: lmi or auto")
-    if spec.compensation == "gated":
-        raise DesignError("compensation: gated (the fault detector) is not implemented for MIMO specs yet "
-                          "(issue 19); use compensation: always or off")
     return "MIMO spec: the full LMIs (23)-(24) (the only MIMO synthesis so far)" if obs.synthesis == "auto" \
         else "observer.synthesis: lmi"
 

@@ -36,23 +36,29 @@ controller:
   u_max: 100.0
   u_initial: [30, 30]
 supervisor: {hysteresis: 0.2, dwell: 5}
+compensation: gated                 # per-sensor detectors (one CUSUM per fault estimate), isolation by bit
+detector: {settle: 60}
 scenarios:
   - name: tracking
-    description: h1 and h2 to new levels, the middle then the high zone
-    steps: 600
-    reference: [[0, [30.79, 16.11]], [50, [40.0, 20.0], 100], [350, [48.0, 24.0], 100]]
+    description: h1 and h2 to new levels, the middle, the high and the low zone
+    steps: 900
+    noise_std: 0.05
+    reference: [[0, [30.79, 16.11]], [50, [40.0, 20.0], 100], [300, [48.0, 24.0], 100], [550, [16.0, 8.5], 150]]
   - name: fault_h1
     description: a +2 cm step on the h1 sensor at k = 300
     steps: 600
+    noise_std: 0.05
     reference: [[0, [30.79, 16.11]], [50, [36.0, 19.0], 60]]
     fault: {shape: step, start: 300, magnitude: [2.0, 0, 0]}
   - name: fault_h2
     description: a +2 cm step on the h2 sensor at k = 300
     steps: 600
+    noise_std: 0.05
     reference: [[0, [30.79, 16.11]], [50, [36.0, 19.0], 60]]
     fault: {shape: step, start: 300, magnitude: [0, 2.0, 0]}
   - name: fault_h3
     description: a -2 cm step on the h3 sensor at k = 300
     steps: 600
+    noise_std: 0.05
     reference: [[0, [30.79, 16.11]], [50, [36.0, 19.0], 60]]
     fault: {shape: step, start: 300, magnitude: [0, 0, -2.0]}
