@@ -333,7 +333,7 @@ def _check_context(context: Mapping[str, Any]) -> None:
                     problems.append(f"{key}[{i}] must have {ni} entries")
         if len(_as_list(context["centers"])) != nm:
             problems.append(f"centers must have Nm={nm} entries")
-        for key in ("y_ref", "fault", "noise"):
+        for key in ("y_ref", "fault", "noise") + (("disturbance",) if context.get("disturbance") is not None else ()):
             if len(_as_list(context[key])) != steps:
                 problems.append(f"{key} must have steps={steps} entries")
         if not float(context["sigma2"]) > 0.0:
@@ -353,7 +353,8 @@ def render_pil_main(context: Mapping[str, Any]) -> str:
             ``n``, ``A``, ``B``, ``C``, ``F``, ``centers``, ``sigma2``,
             ``u_initial``, ``x0``, ``steps``, ``y_ref``, ``fault``, ``noise``
             (lists may also be numpy arrays); optionally ``affine`` (default False) with
-            ``state_offsets`` (a_i per model) and ``output_offsets`` (c0_i) of models at operating points.
+            ``state_offsets`` (a_i per model) and ``output_offsets`` (c0_i) of models at operating points;
+            optionally ``disturbance``, the input disturbance d(k) per sample (default None: none).
 
     Returns:
         The C source text.
@@ -366,7 +367,7 @@ def render_pil_main(context: Mapping[str, Any]) -> str:
 
     _check_context(context)
     env = environment()
-    return env.get_template("pil_main.c.j2").render(**{"affine": False, **dict(context)})
+    return env.get_template("pil_main.c.j2").render(**{"affine": False, "disturbance": None, **dict(context)})
 
 
 

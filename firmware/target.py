@@ -301,6 +301,7 @@ def pil_context(d: Design, scenario: Scenario, precision: str, steps: int | None
         "C": [m.C for m in models], "F": d.mm.F, "centers": d.mm.centers, "sigma2": d.mm.sigma * d.mm.sigma,
         "u_initial": d.spec.controller.u_initial, "x0": x0, "steps": steps,
         "y_ref": y_ref[:steps], "fault": f[:steps], "noise": noise[:steps],
+        "disturbance": scenario.disturbance_signal()[:steps] if scenario.disturbance is not None else None,
     }
 
 

@@ -119,7 +119,7 @@ def build_library(sources: dict[str, str], d: Design, precision: str | None = No
     extra = [*LIBRARY_FLAGS, *(FLOAT_FLAGS if precision == "float" else [])]
     compile_shared(c_files, folder, lib_path, extra)
     real = ctypes.c_float if precision == "float" else ctypes.c_double
-    return CompiledController(_Lib(lib_path, name, d.mm.n + 1, d.mm.Nm, real), folder)
+    return CompiledController(_Lib(lib_path, name, d.mm.N1, d.mm.Nm, real), folder)
 
 
 def compiled_controller(d: Design, precision: str | None = None) -> CompiledController:

@@ -49,7 +49,11 @@ def operation_count(d: Design) -> dict[str, int]:
         madd += int(np.count_nonzero(g.k_x)) + int(np.count_nonzero(Kbar[blk])) + PER_MODEL_FIXED
         madd += PER_MODEL_CRITERION[sup.criterion] + PER_MODEL_BLEND * (sup.criterion == "blend")
         madd += PER_MODEL_BUMPLESS * (sup.transfer == "bumpless")
-    madd += PER_SAMPLE_FIXED + int(Kbar[-1] != 0.0)
+    madd += PER_SAMPLE_FIXED + int(Kbar[d.mm.n] != 0.0)
+    if d.mm.nh:  # observer.harmonics: the sum d-hat, B_h,i d-hat, the rotations R_h and their K-bar rows
+        osc = slice(d.mm.n + 1, d.mm.N1)
+        madd += len(d.mm.harmonic_blocks) - 1 + int(np.count_nonzero(d.mm.harmonic_input))
+        madd += int(np.count_nonzero(d.mm.Abar[osc, osc])) + int(np.count_nonzero(Kbar[osc]))
     return {"madd": madd, "exp": d.mm.Nm}
 
 
@@ -91,17 +95,21 @@ def context(d: Design, precision: str | None = None, firmware: Path | None = Non
                        "a": m.a.tolist() if m.affine else None, "c0": m.c0,
                        "u_off": law_offset(lq, m) if m.affine else 0.0,
                        "xeq": equilibrium_gain(m).tolist(),
-                       "xoff": equilibrium_offset(m).tolist() if m.affine else None})
-    assert np.count_nonzero(g.Ebar[:-1]) == 0, "E-bar is -e_(n+1)/F by eq. (32)"
+                       "xoff": equilibrium_offset(m).tolist() if m.affine else None,
+                       "bh": mm.harmonic_input[blk].tolist() if mm.nh else None})
+    assert np.count_nonzero(np.delete(g.Ebar, mm.n)) == 0, "E-bar is -e_(n+1)/F by eq. (32)"
     ctrl, sup = spec.controller, spec.supervisor
     return {
         "name": spec.name, "NAME": spec.name.upper(), "version": __version__, "sha256": spec.sha256,
         "real": real, "exp": spec.name + "_exp", "exp_c": exp_constants(real), "fmin": "fmin" + suffix, "fmax": "fmax" + suffix,
         "fabs": "fabs" + suffix, "input_limit": ctrl.input_limit, "input_limit_text": f"{ctrl.input_limit:g}",
-        "Nm": mm.Nm, "n": mm.n, "orders": list(spec.orders), "blocks": blocks,
+        "Nm": mm.Nm, "n": mm.n, "nx": mm.N1, "orders": list(spec.orders), "blocks": blocks,
+        "harmonics": [{"i": h, "off": b.start, "size": b.stop - b.start, "R": mm.Abar[b, b].tolist(),
+                       "period_text": f"{p:g}"} for h, (p, b) in enumerate(zip(spec.observer.harmonics,
+                                                                                mm.harmonic_blocks))],
         "affine": any(m.affine for m in spec.partial_models),
         "ke": [b.k_e for b in d.bank], "keT": [b.k_e * mm.T for b in d.bank],
-        "centers": mm.centers.tolist(), "Kbar": g.Kbar.tolist(), "E_f": float(g.Ebar[-1]),
+        "centers": mm.centers.tolist(), "Kbar": g.Kbar.tolist(), "E_f": float(g.Ebar[mm.n]),
         "F": mm.F, "T": mm.T, "sigma2": mm.sigma * mm.sigma,
         "u_min": ctrl.u_min, "u_max": ctrl.u_max, "u_initial": ctrl.u_initial,
         "decay": float(np.exp(-sup.delta)), "zeta": sup.zeta, "beta": sup.beta,

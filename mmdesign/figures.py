@@ -26,7 +26,7 @@ SECONDS = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "min": 60.0, "h": 3600.0}
 
 def type_sizes(d: Design, precision: str) -> dict[str, int]:
     """``sizeof(<name>_state_t)`` and ``sizeof(<name>_out_t)`` in bytes, in ``precision``."""
-    nx, nm, r = d.mm.n + 1, d.mm.Nm, REAL_BYTES[precision]
+    nx, nm, r = d.mm.N1, d.mm.Nm, REAL_BYTES[precision]
     state = r * (nx + 4 * nm + STATE_SCALARS) + 4 * STATE_INTEGERS
     out = r * (2 + nx + 2 * nm) + 4 * (OUT_INTEGERS + (precision == "double"))
     return {"state": state, "out": out}

@@ -177,7 +177,7 @@ class FmuController:
         self.fmi = self.md.fmiVersion[0]
         self.unzipdir = Path(unzipdir) if unzipdir is not None else Path(fmpy.extract(str(fmu)))
         self.own_dir = unzipdir is None
-        self.nx, self.nm = d.mm.n + 1, d.mm.Nm
+        self.nx, self.nm = d.mm.N1, d.mm.Nm
         self.T = d.mm.T
         kw = dict(guid=self.md.guid, unzipDirectory=str(self.unzipdir),
                   modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=instance)

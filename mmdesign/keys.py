@@ -50,11 +50,12 @@ SYNTHESES = ("auto", "lmi", "structured", "lmi_reduced")
 OBSERVER_KINDS = ("uimo", "pimo", "filtered")
 KIND_KEYS: dict[str, frozenset[str]] = {
     "uimo": frozenset({"synthesis"}),
-    "pimo": frozenset(),
-    "filtered": frozenset({"fault_variation", "disturbance_input"}),
+    "pimo": frozenset({"harmonics"}),
+    "filtered": frozenset({"fault_variation", "disturbance_input", "harmonics"}),
 }
 """The observer keys each kind uses besides kind and decay_rate; another is refused with its line."""
 FAULT_VARIATION_DEFAULT = 0.15
+MAX_HARMONICS = 8  # observer.harmonics: oscillators of at most 2 states each
 INTEGRATORS = ("cvodes", "rk")
 INITIALS = ("arx", "spec")
 SHAPE_PARAMS = {"step": (), "ramp": ("duration",), "sine": ("period",), "intermittent": ("period", "duty")}
@@ -265,7 +266,7 @@ OBSERVER = (
         "from y(k) at once), the proportional-integral one it compares with (`pimo`), or `filtered`, a PI "
         "multiobserver whose gain minimises the certified RMS gain from measurement noise to f-hat - f "
         "(docs/method.md, \"Observer kinds\"); `synthesis` is for `uimo`, `fault_variation` and "
-        "`disturbance_input` for `filtered`",
+        "`disturbance_input` for `filtered`, `harmonics` for `pimo` and `filtered`",
         _enum(OBSERVER_KINDS), default="uimo", symbol="eq. (25) with E-bar = 0 for pimo, filtered"),
     Key("fault_variation", "number > 0", "`filtered` only: the expected change of the fault per sample, as a "
         "multiple of the noise's standard deviation. Small filters more and follows a fault more slowly; "
@@ -277,6 +278,15 @@ OBSERVER = (
                                                            "items": {"anyOf": [_num(), {"type": "array",
                                                                                         "items": _num()}]}},
         default_doc="none", symbol="B_d", check_only="one list of n_i numbers per partial model"),
+    Key("harmonics", "list of numbers >= 2 (samples)", "`pimo` and `filtered`: the periods of sinusoidal "
+        "disturbances that enter the plant's states along `disturbance_input` (or the input, B_i, without it), as "
+        "the scenarios' `disturbance` does. Each adds an oscillator w(k+1) = R(2 pi / period) w(k) to the "
+        "observer, so the harmonic is estimated instead of being taken for a sensor fault; `design` refuses "
+        "(exit 3) a period the sensor cannot tell from the fault (docs/method.md, \"Harmonic disturbances\")",
+        {"type": "array", "minItems": 1, "maxItems": MAX_HARMONICS, "uniqueItems": True,
+         "items": _num(minimum=2, maximum=MAX_STEPS)},
+        default_doc="none", symbol="w, R(2 pi / period)",
+        check_only=f"distinct periods, at most {MAX_HARMONICS}"),
 )
 
 CONTROLLER = (

@@ -166,7 +166,9 @@ class Multimodel:
     Abar: np.ndarray  # eq. (12)
     Bbar: np.ndarray
     Tbar: np.ndarray
-    Cbar: tuple[np.ndarray, ...]  # C-bar_i of eq. (28), rows of length n+1
+    Cbar: tuple[np.ndarray, ...]  # C-bar_i of eq. (28), rows of length N1 = n + 1 + nh
+    harmonic_blocks: tuple[slice, ...] = ()  # observer.harmonics: where each oscillator w_h sits in x-bar
+    harmonic_input: np.ndarray | None = None  # B_h = [B_h,1; ...]: the direction of d(k) = sum_h w_h,1 into x
 
     @property
     def Nm(self) -> int:
@@ -175,6 +177,16 @@ class Multimodel:
     @property
     def n(self) -> int:
         return int(self.Acf.shape[0])
+
+    @property
+    def nh(self) -> int:
+        """States of the harmonic oscillators (0 without observer.harmonics)."""
+        return sum(b.stop - b.start for b in self.harmonic_blocks)
+
+    @property
+    def N1(self) -> int:
+        """Size of x-bar = [x_cf; f; w]: n + 1 without harmonics, eq. (13); f sits at entry n."""
+        return self.n + 1 + self.nh
 
 
 def state_blocks(models: Sequence[PartialModel]) -> tuple[tuple[slice, ...], int]:
@@ -200,9 +212,35 @@ def build_multimodel(spec: Spec) -> Multimodel:
     Bbar = np.concatenate([Bcf, [0.0]])
     Tbar = np.concatenate([np.zeros(n), [T]])
     Cbar = tuple(np.concatenate([c, [F]]) for c in Ccf)
+    hblocks: tuple[slice, ...] = ()
+    Bh = None
+    periods = spec.observer.harmonics if spec.observer is not None else ()
+    if periods:  # docs/method.md, "Harmonic disturbances": x-bar = [x_cf; f; w_1; ...; w_H]
+        R = [oscillator(p) for p in periods]
+        sizes_h = np.cumsum([0] + [len(r) for r in R]) + n + 1
+        hblocks = tuple(slice(int(a), int(b)) for a, b in zip(sizes_h[:-1], sizes_h[1:]))
+        Bd = spec.observer.disturbance_input
+        Bh = np.concatenate([np.asarray(b, dtype=float) for b in Bd]) if Bd is not None else Bcf.copy()
+        Abar = block_diag(Abar, *R)
+        for blk in hblocks:  # x(k+1) = A_cf x + B_cf u + B_h d(k), d(k) = sum_h w_h,1(k)
+            Abar[:n, blk.start] = Bh
+        nh = int(sizes_h[-1]) - n - 1
+        Bbar, Tbar = np.concatenate([Bbar, np.zeros(nh)]), np.concatenate([Tbar, np.zeros(nh)])
+        Cbar = tuple(np.concatenate([c, np.zeros(nh)]) for c in Cbar)
     return Multimodel(spec, T, F, np.array(spec.activation.centers), spec.activation.sigma, blocks,
                       tuple(p[0] for p in pairs), tuple(p[1] for p in pairs), Acf, Bcf, tuple(Ccf),
-                      Abar, Bbar, Tbar, Cbar)
+                      Abar, Bbar, Tbar, Cbar, hblocks, Bh)
+
+
+def oscillator(period: float) -> np.ndarray:
+    """R(theta), theta = 2 pi / period: w = [d; q] with d(k) = a sin(theta k + phi), q(k) = a cos(theta k + phi)
+    gives w(k+1) = [[cos theta, sin theta], [-sin theta, cos theta]] w(k). Period 2 (theta = pi) is the
+    one state d(k+1) = -d(k): its q is identically 0 and a second state of mode -1 could not be observed."""
+    if period == 2.0:
+        return -np.eye(1)
+    th = 2.0 * np.pi / period
+    c, s = np.cos(th), np.sin(th)
+    return np.array([[c, s], [-s, c]])
 
 
 def activations(nu: ca.SX, centers, sigma) -> ca.SX:

@@ -72,19 +72,21 @@ class StateLayout:
 
     n: int
     Nm: int
+    nh: int = 0  # oscillator states of observer.harmonics, after f in z
 
     @property
     def z(self) -> slice:
-        return slice(0, self.n + 1)
+        """z = [x_cf; f; w]: N1 = n + 1 + nh entries."""
+        return slice(0, self.n + 1 + self.nh)
 
     @property
     def e(self) -> slice:
         """The integral errors e_i(k-1) of the controllers (all equal with ``transfer: none``)."""
-        return slice(self.n + 1, self.n + 1 + self.Nm)
+        return slice(self.z.stop, self.z.stop + self.Nm)
 
     @property
     def u_prev(self) -> int:
-        return self.n + 1 + self.Nm
+        return self.z.stop + self.Nm
 
     @property
     def f_hat(self) -> int:
@@ -123,10 +125,15 @@ class StateLayout:
         return self.guard + GUARD_SIZE
 
 
+def layout(d: Design) -> StateLayout:
+    """The state layout of a design (with its harmonic oscillators, if any)."""
+    return StateLayout(d.mm.n, d.mm.Nm, d.mm.nh)
+
+
 def initial_state(d: Design) -> np.ndarray:
     """State at k = 0: z(0) = 0, e_i(-1) = 0, u(-1) = u_initial, controller 0 applied and free to
     switch (its dwell counter full), J(-1) = 0, or 1 - mu(u(-1)) for the activation rules."""
-    lay = StateLayout(d.mm.n, d.mm.Nm)
+    lay = layout(d)
     s = np.zeros(lay.size)
     s[lay.u_prev] = d.spec.controller.u_initial
     s[lay.since] = d.spec.supervisor.dwell
@@ -152,7 +159,7 @@ def reset_state(d: Design, y_meas: float, u_applied: float) -> np.ndarray:
     integrators set so that the laws give u (``transfer: none``: the applied law's); criteria
     (1 - mu(u) for the activation rules), detector and guard cleared, the detector's baseline at f-hat."""
     mm, models = d.mm, d.spec.partial_models
-    lay = StateLayout(mm.n, mm.Nm)
+    lay = layout(d)
     s = initial_state(d)
     mu = np.array(activation_function(mm)(u_applied), dtype=float).ravel()
     x = np.concatenate([equilibrium_gain(m) * u_applied + (equilibrium_offset(m) if m.affine else 0.0)
@@ -161,7 +168,7 @@ def reset_state(d: Design, y_meas: float, u_applied: float) -> np.ndarray:
     y_model = sum(mu[i] * (float(m.C @ x[blk]) + c0[i]) for i, (m, blk) in enumerate(zip(models, mm.blocks)))
     y_off = sum(mu[i] * c0[i] for i in range(mm.Nm))
     f0 = (y_meas - y_model) / mm.F
-    s[lay.z] = np.concatenate([x, [f0 + float(d.observer.Ebar[-1]) * (y_meas - y_off)]])
+    s[lay.z] = np.concatenate([x, [f0 + float(d.observer.Ebar[mm.n]) * (y_meas - y_off)], np.zeros(mm.nh)])
     a = int(np.argmax(mu))
     e = [-(u_applied - (law_offset(g, m) if m.affine else 0.0) + float(g.k_x @ x[blk])) / g.k_e
          for g, blk, m in zip(d.bank, mm.blocks, models)]  # law i gives u
@@ -222,7 +229,7 @@ def controller_track(d: Design) -> ca.Function:
 def _controller(d: Design, manual: bool) -> ca.Function:
     mm, ctrl = d.mm, d.spec.controller
     n, Nm, T, F = mm.n, mm.Nm, mm.T, mm.F
-    lay = StateLayout(n, Nm)
+    lay = layout(d)
     s = ca.SX.sym("s", lay.size)
     y_in, ftc = ca.SX.sym("y_meas"), ca.SX.sym("ftc")
     second = ca.SX.sym("u_applied" if manual else "y_ref")
@@ -247,8 +254,8 @@ def _controller(d: Design, manual: bool) -> ca.Function:
     # 1. x-hat(k) = z(k) - E-bar y(k), eq. (14): only the fault entry of E-bar is nonzero. Models at
     #    operating points: y(k) less the known output offsets sum_i mu_i(u(k-1)) c0_i. A lost sample
     #    keeps the last f-hat and takes y(k) = C-bar(k) x-hat(k) (with the offsets), eq. (10)
-    y_est = z[n] - float(d.observer.Ebar[-1]) * (y_in - _output_offset(d, mu_prev))
-    xhat = ca.vertcat(z[:n], ca.if_else(y_ok, y_est, s[lay.f_hat]))
+    y_est = z[n] - float(d.observer.Ebar[n]) * (y_in - _output_offset(d, mu_prev))
+    xhat = ca.vertcat(z[:n], ca.if_else(y_ok, y_est, s[lay.f_hat]), z[n + 1:])  # z[n + 1:]: the oscillators
     f_hat = xhat[n]
     c_pred = _blocks(d, xhat, u_prev)[0]
     y_pred = F * f_hat
@@ -407,11 +414,17 @@ def _transfer(d: Design, e_int: list, u_law: list, u: ca.SX) -> list:
 
 def _blocks(d: Design, xhat: ca.SX, u: ca.SX) -> tuple[list, list, list]:
     """Step 6, per partial model i: c_i = C_i x-hat_i(k), w_i = A_i x-hat_i(k) + B_i u(k) (A-bar is block
-    diagonal, eq. (12)) and cw_i = C_i w_i; the fault entry of w is f-hat(k), eq. (11)."""
+    diagonal, eq. (12)) and cw_i = C_i w_i; the fault entry of w is f-hat(k), eq. (11). With
+    observer.harmonics, w_i also gets B_h,i d-hat(k), d-hat = sum_h w-hat_h,1(k), and w ends with the
+    rotated oscillators R_h w-hat_h(k) (docs/method.md, "Harmonic disturbances")."""
+    mm = d.mm
     c, w, cw = [], [], []
-    for m, blk in zip(d.spec.partial_models, d.mm.blocks):
+    d_hat = sum((xhat[b.start] for b in mm.harmonic_blocks), ca.SX(0)) if mm.nh else None
+    for m, blk in zip(d.spec.partial_models, mm.blocks):
         xi = xhat[blk]
         wi = ca.mtimes(ca.DM(m.A), xi) + ca.DM(m.B).reshape((-1, 1)) * u
+        if d_hat is not None:
+            wi = wi + ca.DM(mm.harmonic_input[blk]).reshape((-1, 1)) * d_hat
         ci = ca.dot(ca.DM(m.C).reshape((-1, 1)), xi)
         if m.affine:  # a model at an operating point: its affine terms are known inputs, a_i of the
             wi = wi + ca.DM(m.a).reshape((-1, 1))  # state and c0_i of the output (not in C-bar(k+1) w)
@@ -419,7 +432,9 @@ def _blocks(d: Design, xhat: ca.SX, u: ca.SX) -> tuple[list, list, list]:
         c.append(ci)
         cw.append(ca.dot(ca.DM(m.C).reshape((-1, 1)), wi))
         w.append(wi)
-    w.append(xhat[d.mm.n])
+    w.append(xhat[mm.n])
+    for b in mm.harmonic_blocks:
+        w.append(ca.mtimes(ca.DM(mm.Abar[b, b]), xhat[b]))
     return c, w, cw
 
 
@@ -447,16 +462,16 @@ def _observer_update(d: Design, xhat: ca.SX, w: list, c: list, cw: list, mu_prev
     """Step 8, eqs. (14), (25) in the equivalent form z(k+1) = P(k+1) w + K-bar (y(k) - C-bar(k) x-hat(k)),
     P(k+1) = I + E-bar C-bar(k+1): C-bar(k) from mu(u(k-1)), C-bar(k+1) from mu(u(k)), eqs. (10), (17),
     (28); only the fault entry of E-bar is nonzero, so P(k+1) changes that entry alone."""
-    mm, n = d.mm, d.mm.n
-    y_now, y_next = mm.F * xhat[n], mm.F * w[-1]
+    mm, n, Nm = d.mm, d.mm.n, d.mm.Nm
+    y_now, y_next = mm.F * xhat[n], mm.F * w[Nm]  # w[Nm]: the fault entry (then the oscillators)
     for i in range(mm.Nm):
         y_now = y_now + mu_prev[i] * c[i]
         y_next = y_next + mu_now[i] * cw[i]
-    w_all = ca.vertcat(*w[:-1], w[-1] + float(d.observer.Ebar[-1]) * y_next)
+    w_all = ca.vertcat(*w[:Nm], w[Nm] + float(d.observer.Ebar[n]) * y_next, *w[Nm + 1:])
     innovation = y - y_now
     Kbar = d.observer.Kbar
     return ca.vertcat(*[w_all[i] + float(Kbar[i]) * innovation if Kbar[i] != 0.0 else w_all[i]
-                        for i in range(n + 1)])
+                        for i in range(mm.N1)])
 
 
 def _predict(d: Design, xhat: ca.SX, u: ca.SX) -> ca.SX:
@@ -465,8 +480,8 @@ def _predict(d: Design, xhat: ca.SX, u: ca.SX) -> ca.SX:
     mm = d.mm
     E = ca.DM(d.observer.Ebar)
     mu = activations(u, mm.centers, mm.sigma)
-    C_next = sum((mu[i] * ca.DM(mm.Cbar[i]).T for i in range(mm.Nm)), ca.SX.zeros(1, mm.n + 1))
-    P = ca.DM.eye(mm.n + 1) + ca.mtimes(E, C_next)  # eq. (17)
+    C_next = sum((mu[i] * ca.DM(mm.Cbar[i]).T for i in range(mm.Nm)), ca.SX.zeros(1, mm.N1))
+    P = ca.DM.eye(mm.N1) + ca.mtimes(E, C_next)  # eq. (17)
     return ca.mtimes(P, ca.mtimes(ca.DM(mm.Abar), xhat) + ca.DM(mm.Bbar) * u)
 
 
@@ -512,7 +527,7 @@ class Trajectory:
     f_hat: np.ndarray
     active: np.ndarray
     status: np.ndarray
-    xhat: np.ndarray  # (steps, n+1): estimated states and fault
+    xhat: np.ndarray  # (steps, N1): estimated states, fault (column n) and oscillators
     x: np.ndarray  # (steps, n_plant): plant states
     J: np.ndarray  # (steps, Nm)
     u_i: np.ndarray  # (steps, Nm)
@@ -555,7 +570,7 @@ def closed_loop_step(d: Design, plant: Plant) -> ca.Function:
     w = [plant x, plant u(k-1), controller state]; row = the recorded signals of sample k.
     """
     ctrl = controller_step(d)
-    nx, ns = plant.n_states, StateLayout(d.mm.n, d.mm.Nm).size
+    nx, ns = plant.n_states, layout(d).size
     w = ca.SX.sym("w", nx + 1 + ns)
     y_ref, f, noise, ftc, dist = (ca.SX.sym(v) for v in ("y_ref", "f", "noise", "ftc", "d"))
     x, u_prev, s = w[:nx], w[nx], w[nx + 1:]
@@ -604,7 +619,7 @@ def simulate(d: Design, scenario: Scenario, ftc: bool | str = True, plant: Plant
                                  dist[None, k0:k1])
         parts.append(rows.full())
         w = ws[:, -1]
-    return _trajectory(np.hstack(parts), d.mm.n + 1, plant.n_states, d.mm.Nm,
+    return _trajectory(np.hstack(parts), d.mm.N1, plant.n_states, d.mm.Nm,
                        {"backend": "python", "scenario": scenario.name, "ftc": ftc})
 
 
@@ -636,5 +651,5 @@ def simulate_with(controller: StepController, d: Design, scenario: Scenario, ftc
                                     J, u_i]))
         x = np.array(upd_f(x, u + dist[k])).ravel()
         u_prev = u
-    return _trajectory(np.array(rows).T, d.mm.n + 1, plant.n_states, d.mm.Nm,
+    return _trajectory(np.array(rows).T, d.mm.N1, plant.n_states, d.mm.Nm,
                        {"backend": backend, "scenario": scenario.name, "ftc": ftc})

@@ -30,7 +30,7 @@ from .validate import (DOCUMENT, MISSING, Checker, dotted, is_finite, is_number,
                        plural, suggestion, to_float)
 from .validate import unknown_keys  # noqa: F401  (re-exported: mmdesign.spec.unknown_keys)
 from .keys import CRITERIA, CRITERION_KEYS, DEFAULT_CRITERION, DEFAULT_TRANSFER, SUPERVISOR_KEYS, TRANSFERS
-from .keys import FAULT_VARIATION_DEFAULT, KIND_KEYS, OBSERVER_KINDS
+from .keys import FAULT_VARIATION_DEFAULT, KIND_KEYS, MAX_HARMONICS, OBSERVER_KINDS
 from .yamlpos import YamlSyntaxError, load_located
 
 
@@ -67,6 +67,7 @@ class ObserverSpec:
     kind: str = "uimo"  # uimo | pimo | filtered (design/pimo.py)
     fault_variation: float = FAULT_VARIATION_DEFAULT  # filtered: sigma_w / sigma_v
     disturbance_input: tuple[np.ndarray, ...] | None = None  # filtered: B_d,i, one per partial model
+    harmonics: tuple[float, ...] = ()  # pimo, filtered: periods (samples) of internal-model oscillators
 
 
 @dataclass(frozen=True)
@@ -818,7 +819,10 @@ def _read_observer(ck: Checker, models: tuple[PartialModel, ...] | None) -> Obse
         disturbance = _read_per_model(ck, base + ("disturbance_input",), models, "disturbance gain")
         if disturbance is None:
             return None
-    if refused or variation is None:
+    harmonics: tuple[float, ...] | None = ()
+    if "harmonics" in obs and not refused:
+        harmonics = _read_harmonics(ck, base + ("harmonics",))
+    if refused or variation is None or harmonics is None:
         return None
     value = ck.get(base + ("decay_rate",))
     what = "a decay rate alpha in (0, 0.5), or 'max'"
@@ -833,7 +837,29 @@ def _read_observer(ck: Checker, models: tuple[PartialModel, ...] | None) -> Obse
         alpha = ck.number(base + ("decay_rate",), low=0.0, high=0.5, low_open=True, high_open=True, what=what)
         if alpha is None:
             return None
-    return ObserverSpec(alpha, synthesis, kind_, variation, disturbance) if synthesis is not None else None
+    return ObserverSpec(alpha, synthesis, kind_, variation, disturbance, harmonics) if synthesis is not None else None
+
+
+def _read_harmonics(ck: Checker, p: tuple[Any, ...]) -> tuple[float, ...] | None:
+    """observer.harmonics: distinct periods >= 2 samples (a shorter period aliases: z = exp(2 pi i / P)
+    would stand for a period above 2), at most MAX_HARMONICS."""
+    value = ck.get(p)
+    what = f"a list of 1 to {MAX_HARMONICS} distinct periods in samples, each in [2, {MAX_STEPS}]"
+    if not isinstance(value, list) or not 1 <= len(value) <= MAX_HARMONICS:
+        ck.fail(p, f"is {kind(value)}", what)
+        return None
+    out: list[float] = []
+    for j in range(len(value)):
+        period = ck.number(p + (j,), low=2.0, high=float(MAX_STEPS),
+                           what=f"a period of at least 2 samples (shorter ones alias), at most {MAX_STEPS}")
+        if period is None:
+            return None
+        if period in out:
+            ck.fail(p + (j,), f"repeats the period {number_text(period)}",
+                    "distinct periods (a repeated oscillator cannot be observed)")
+            return None
+        out.append(period)
+    return tuple(out)
 
 
 def _weight(value: Any, size: int, integrators: int = 1) -> np.ndarray | None:

@@ -13,6 +13,7 @@ from ..detector import DetectorDesign
 from ..model import Multimodel, build_multimodel
 from ..spec import Spec
 from .certificate import Certificate, certify
+from .harmonics import check_separable
 from .lq import LqGain, design_bank
 from .synthesis import choose_synthesis
 from .uimo import ObserverGains, SolverFailure, bound_explanation, largest_feasible, solve_lmi, solve_structured
@@ -87,6 +88,7 @@ def synthesize(spec: Spec) -> Design:
     if not spec.is_siso:
         return synthesize_mimo(spec)  # type: ignore[return-value]
     mm = build_multimodel(spec)
+    check_separable(mm)  # observer.harmonics: refused before any LMI when a vertex cannot observe one
     bank = design_bank(mm)
     synthesis, reason = choose_synthesis(mm)
     gains = design_observer(mm, synthesis)

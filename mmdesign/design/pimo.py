@@ -39,7 +39,7 @@ PI_KINDS = ("pimo", "filtered")  # observer kinds of this module: E-bar = 0
 
 def _gains(mm: Multimodel, alpha: float, X: np.ndarray, W: np.ndarray, kind: str, margin: float) -> ObserverGains:
     X = 0.5 * (X + X.T)
-    zero = np.zeros(mm.n + 1)
+    zero = np.zeros(mm.N1)
     return ObserverGains(alpha, X, zero.copy(), W, np.linalg.solve(X, W), zero, kind, margin, "CLARABEL")
 
 
@@ -47,7 +47,7 @@ def solve_pimo(mm: Multimodel, alpha: float) -> ObserverGains | None:
     """The PIMO's LMIs at one alpha; None when no positive margin exists."""
     import cvxpy as cp
 
-    N1 = mm.n + 1
+    N1 = mm.N1  # n + 1, and the oscillator states of observer.harmonics
     X = cp.Variable((N1, N1), symmetric=True)
     W = cp.Variable((N1, 1))
     t = cp.Variable()
@@ -69,13 +69,12 @@ def solve_filtered(mm: Multimodel, alpha: float, variation: float | None = None)
 
     if variation is None:
         variation = mm.spec.observer.fault_variation
-    N1 = mm.n + 1
+    N1 = mm.N1
     X = cp.Variable((N1, N1), symmetric=True)
     W = cp.Variable((N1, 1))
     gamma = cp.Variable((1, 1))
     eye = np.eye(N1)
-    ez = np.zeros((1, N1))
-    ez[0, -1] = 1.0  # z = e_f, the fault-estimate error
+    ez = fault_row(mm)  # z = e_f, the fault-estimate error
     cons = [X >> eye, X << KAPPA * eye, cp.bmat([[gamma, W.T], [W, X]]) >> 0]
     # objective: L' X L (the noise) + variation^2 X_ff (the fault's random walk enters at e_f)
     # + B-bar_d' X B-bar_d (a process disturbance, observer.disturbance_input)
@@ -83,7 +82,7 @@ def solve_filtered(mm: Multimodel, alpha: float, variation: float | None = None)
         XA = X @ mm.Abar - W @ Cj.reshape(1, -1)
         B = cp.bmat([[X, XA, np.zeros((N1, 1))], [XA.T, (1 - 2 * alpha) * X, ez.T], [np.zeros((1, N1)), ez, np.eye(1)]])
         cons.append(0.5 * (B + B.T) >> MIN_MARGIN * np.eye(2 * N1 + 1))
-    cost = gamma[0, 0] + variation * variation * X[N1 - 1, N1 - 1]
+    cost = gamma[0, 0] + variation * variation * X[mm.n, mm.n]
     Bd = disturbance_column(mm)
     if Bd is not None:  # a process disturbance w, e(k+1) = ... + B-bar_d w: + B-bar_d' X B-bar_d
         cost = cost + cp.trace(X @ np.outer(Bd, Bd))
@@ -100,17 +99,24 @@ def solve_filtered(mm: Multimodel, alpha: float, variation: float | None = None)
     return ObserverGains(g.alpha, g.X, g.S, g.W, g.Kbar, g.Ebar, g.synthesis, margin, g.solver)
 
 
+def fault_row(mm: Multimodel) -> np.ndarray:
+    """e_f' (1 x N1): picks f out of x-bar = [x_cf; f; w] (entry n, with or without harmonics)."""
+    ez = np.zeros((1, mm.N1))
+    ez[0, mm.n] = 1.0
+    return ez
+
+
 def disturbance_column(mm: Multimodel) -> np.ndarray | None:
-    """B-bar_d = [B_d,1; ...; B_d,Nm; 0] of ``observer.disturbance_input``, or None."""
+    """B-bar_d = [B_d,1; ...; B_d,Nm; 0; 0 (the oscillators)] of ``observer.disturbance_input``, or None."""
     bd = mm.spec.observer.disturbance_input
-    return None if bd is None else np.concatenate([*[np.asarray(b, dtype=float) for b in bd], [0.0]])
+    return None if bd is None else np.concatenate([*[np.asarray(b, dtype=float) for b in bd],
+                                                   np.zeros(mm.N1 - mm.n)])
 
 
 def h2_blocks(mm: Multimodel, g: ObserverGains) -> list[np.ndarray]:
     """The decay-and-H2 blocks of every vertex (module docstring), in numpy, symmetric."""
-    N1 = mm.n + 1
-    ez = np.zeros((1, N1))
-    ez[0, -1] = 1.0
+    N1 = mm.N1
+    ez = fault_row(mm)
     out = []
     for Cj in mm.Cbar:
         XA = g.X @ (mm.Abar - np.outer(g.Kbar, Cj))

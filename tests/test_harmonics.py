@@ -1,0 +1,227 @@
+"""observer.harmonics: oscillator states in x-bar, so that a sinusoidal disturbance of a declared period is
+estimated by the PI multiobservers instead of being taken for a sensor fault (docs/method.md, "Harmonic
+disturbances"). specs/numerical_harmonic.yaml is the paper's numerical example with a period-50 input
+harmonic whose open-loop effect on y is about 0.03, 10% of the 0.30 reference.
+"""
+from __future__ import annotations
+
+import dataclasses
+import sys
+
+import numpy as np
+import pytest
+
+from mmdesign.errors import DesignError, SpecError
+from mmdesign.spec import FaultSignal, parse_spec
+
+from .conftest import ROOT, require_tool, run_cli
+from .test_spec import mutate
+
+OBSERVER = "observer:\n  decay_rate: 0.1\n"
+
+
+def _problem(text: str) -> str:
+    with pytest.raises(SpecError) as info:
+        parse_spec(text, "s.yaml")
+    assert len(info.value.problems) == 1, str(info.value)
+    return info.value.problems[0].format("s.yaml")
+
+
+@pytest.mark.parametrize("observer, message", [
+    ("{decay_rate: 0.1, kind: pimo, harmonics: [50, 1.5]}", "observer.harmonics[1]: is 1.5, expected a period of at least 2"),
+    ("{decay_rate: 0.1, kind: pimo, harmonics: [0]}", "observer.harmonics[0]: is 0, expected a period of at least 2"),
+    ("{decay_rate: 0.1, kind: pimo, harmonics: 50}", "observer.harmonics: is the number 50, expected a list of 1 to 8"),
+    ("{decay_rate: 0.1, kind: pimo, harmonics: []}", "observer.harmonics: is a list of 0 entries, expected a list of 1 to 8"),
+    ("{decay_rate: 0.1, kind: filtered, harmonics: [50, fifty]}", "observer.harmonics[1]: is a string ('fifty')"),
+    ("{decay_rate: 0.1, kind: pimo, harmonics: [50, 50.0]}", "observer.harmonics[1]: repeats the period 50"),
+    ("{decay_rate: 0.1, harmonics: [50]}", "observer.harmonics: is not used by observer kind 'uimo' (the default)"),
+])
+def test_bad_harmonics_are_one_located_line(observer, message):
+    line = _problem(mutate(OBSERVER, f"observer: {observer}\n"))
+    assert line.startswith("s.yaml:16:") and message in line, line
+
+
+def test_a_period_below_2_exits_2_with_one_line(tmp_path):
+    path = tmp_path / "s.yaml"
+    path.write_text(mutate(OBSERVER, "observer: {decay_rate: 0.1, kind: pimo, harmonics: [1.9]}\n"))
+    r = run_cli("check", path)
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and f"{path}:16:" in r.stderr, r.stderr
+    assert "Traceback" not in r.stderr
+
+
+def test_the_oscillators_sit_after_the_fault_in_x_bar():
+    from mmdesign.model import build_multimodel
+
+    spec = parse_spec(mutate(OBSERVER, "observer: {decay_rate: 0.1, kind: pimo, harmonics: [50, 2, 7.5]}\n"), "s.yaml")
+    mm = build_multimodel(spec)
+    n = mm.n
+    assert (mm.nh, mm.N1) == (5, n + 6) and mm.Abar.shape == (n + 6, n + 6)
+    assert np.array_equal(mm.Abar[:n + 1, :n + 1], np.block([[mm.Acf, np.zeros((n, 1))], [np.zeros((1, n)), 1.0]]))
+    assert mm.Abar[n + 3, n + 3] == -1.0  # period 2: one state of mode -1
+    for period, blk in zip((50.0, 2.0, 7.5), mm.harmonic_blocks):
+        R = mm.Abar[blk, blk]
+        modes = np.linalg.eigvals(R)
+        assert np.allclose(np.abs(modes), 1.0) and np.allclose(np.max(np.angle(modes)), 2 * np.pi / period)
+        assert np.array_equal(mm.Abar[:n, blk.start], mm.Bcf)  # d(k) enters along B_i without disturbance_input
+    assert all(c[n] == mm.F and not np.any(c[n + 1:]) for c in mm.Cbar) and mm.Tbar[n] == mm.T
+
+
+def test_a_harmonic_the_sensor_cannot_see_is_refused_with_what_to_change(tmp_path):
+    """disturbance_input with no entry into partial model 0: where model 0 is active the oscillator cannot be
+    observed, so no gain makes its error decay. The design says so before any LMI (exit 3)."""
+    text = mutate(OBSERVER, "observer: {decay_rate: 0.1, kind: filtered, harmonics: [20],\n"
+                            "           disturbance_input: [[0.0], [1.0, 0.5]]}\n")
+    from mmdesign.design import synthesize
+
+    with pytest.raises(DesignError, match="cannot be told from the sensor fault where partial model 0 is active"):
+        synthesize(parse_spec(text, "s.yaml"))
+    path = tmp_path / "s.yaml"
+    path.write_text(text)
+    r = run_cli("design", path, "--out", tmp_path / "out")
+    assert r.returncode == 3 and "observer.disturbance_input" in r.stderr and "remove the period 20" in r.stderr, r.stderr
+    assert "Traceback" not in r.stderr and not (tmp_path / "out" / "design.json").exists()
+
+
+# ----------------------------------------------------------------- the acceptance, measured
+
+
+@pytest.fixture(scope="module")
+def harmonic():
+    from mmdesign.pipeline import design
+    from mmdesign.spec import load_spec
+
+    return design(load_spec(ROOT / "specs" / "numerical_harmonic.yaml"))
+
+
+def _without_harmonics(spec, disturbance: bool = True):
+    obs = dataclasses.replace(spec.observer, harmonics=())
+    scenarios = spec.scenarios if disturbance else tuple(dataclasses.replace(s, disturbance=None) for s in spec.scenarios)
+    return dataclasses.replace(spec, observer=obs, scenarios=scenarios)
+
+
+def _amplitude(x: np.ndarray, period: float) -> float:
+    """The amplitude of the component of x at the period (a window of whole periods)."""
+    k = np.arange(len(x))
+    return float(2 * np.hypot(np.mean(x * np.sin(2 * np.pi * k / period)), np.mean(x * np.cos(2 * np.pi * k / period))))
+
+
+@pytest.mark.slow
+def test_the_harmonic_is_certified_in_numpy(harmonic):
+    from mmdesign.design.certificate import vertex_matrices
+
+    d = harmonic
+    g, X = d.observer, d.observer.X
+    assert d.mm.N1 == d.mm.n + 3 and g.synthesis == "pimo" and not np.any(g.Ebar)
+    assert np.linalg.eigvalsh(X)[0] > 0
+    for row in vertex_matrices(d.mm, g):
+        for N in row:
+            D = (1 - 2 * g.alpha) * X - N.T @ X @ N
+            assert np.linalg.eigvalsh(0.5 * (D + D.T))[0] > 0
+            assert np.max(np.abs(np.linalg.eigvals(N))) < np.sqrt(1 - 2 * g.alpha)
+    assert g.alpha > 0.14  # the oscillator costs almost nothing of the bound 0.148 (1 - rho^2) / 2
+
+
+@pytest.mark.slow
+def test_f_hat_recovers_the_step_through_the_harmonic_and_the_detector_does_not_flag_it(harmonic):
+    """Issue 18's acceptance: period 50, a 0.1 sensor step at k = 600. With harmonics: [50], f-hat is within 5%
+    of the step from 50 samples after it on; the gated detector, calibrated on this observer, reports the step
+    at once and no fault in fault-free runs with the harmonic (another amplitude and phase than the
+    calibration's, and another noise seed). Without the oscillator the same observer takes the harmonic for a
+    fault: f-hat carries it at 0.03 (30% of the step), and its detector, calibrated without the harmonic,
+    flags it as soon as it is armed."""
+    from mmdesign.pipeline import design
+    from mmdesign.reference import simulate
+
+    d = harmonic
+    sc, noisy = d.spec.scenarios
+    tr = simulate(d, sc, "gated")
+    err = np.abs(tr.f_hat - tr.f)[650:]
+    assert np.max(err) <= 0.05 * 0.1, np.max(err)  # measured 5.6e-7
+    assert not tr.detected[:600].any() and tr.detected[601:603].all()
+    free = dataclasses.replace(sc, fault=None, disturbance=FaultSignal("sine", 17, 0.1, period=50.0))
+    assert not simulate(d, free, "gated").detected.any()
+    assert not simulate(d, dataclasses.replace(noisy, fault=None, seed=7), "gated").detected.any()
+
+    plain = design(_without_harmonics(d.spec, disturbance=False))
+    tp = simulate(plain, sc, "gated")
+    assert _amplitude((tp.f_hat - tp.f)[300:600], 50.0) > 0.02  # measured 0.029
+    assert simulate(plain, free, "gated").detected.any()
+    # and the harmonic costs the detector nothing: calibrated without it, the thresholds are the same
+    blind = design(dataclasses.replace(d.spec, scenarios=_without_harmonics(d.spec, disturbance=False).scenarios))
+    assert blind.detector.nu == pytest.approx(d.detector.nu, rel=0.05)
+    assert not simulate(blind, free, "gated").detected.any()
+
+
+@pytest.mark.slow
+def test_the_harmonic_is_estimated_on_a_perturbed_plant():
+    """The plant is not the model: A_i 3% larger and B_i 5% smaller. The model error biases f-hat by about
+    0.01 with or without the oscillator; the harmonic's share of f-hat - f stays below 1e-3 with it (measured
+    4e-6), against 0.028 without."""
+    from mmdesign.design import synthesize
+    from mmdesign.reference import MultimodelPlant, simulate
+    from mmdesign.spec import load_spec
+
+    spec = dataclasses.replace(load_spec(ROOT / "specs" / "numerical_harmonic.yaml"), compensation="always")
+    perturbed = dataclasses.replace(spec, partial_models=tuple(
+        dataclasses.replace(m, A=1.03 * m.A, B=0.95 * m.B) for m in spec.partial_models))
+    plant = MultimodelPlant(synthesize(perturbed))
+    sc = spec.scenarios[0]
+    amp = {}
+    for label, s in (("with", spec), ("without", _without_harmonics(spec))):
+        tr = simulate(synthesize(s), sc, "always", plant=plant)
+        amp[label] = _amplitude((tr.f_hat - tr.f)[650:900], 50.0)
+    assert amp["with"] < 1e-3 and amp["without"] > 0.02, amp
+
+
+@pytest.mark.slow
+def test_the_harmonic_is_estimated_on_a_plant_it_was_not_tuned_for():
+    """specs/tank.yaml (identified, three models of order 2, T = 60 s), with a PIMO and harmonics: [50] and a
+    0.1 L/s input harmonic of period 50 added to its step-fault scenario: f-hat is within 5% of the step 100
+    samples after it (measured 4.5e-3; 5.8e-3 after 50 samples, the tank's observer is slower), and the
+    harmonic's share of f-hat - f is below a tenth of the one without the oscillator (measured 3.6e-4 and 0.040)."""
+    from mmdesign.design import synthesize
+    from mmdesign.reference import simulate
+    from mmdesign.spec import load_spec
+
+    tank = load_spec(ROOT / "specs" / "tank.yaml")
+    spec = dataclasses.replace(tank, observer=dataclasses.replace(tank.observer, kind="pimo", harmonics=(50.0,)))
+    sc = dataclasses.replace(tank.scenarios[0], disturbance=FaultSignal("sine", 0, 0.1, period=50.0))
+    k0, k1 = sc.fault.start, sc.reference[1][0]
+    tr = simulate(synthesize(spec), sc, "always")
+    e = tr.f_hat - tr.f
+    assert np.max(np.abs(e[k0 + 100:k1])) <= 0.05 * sc.fault.magnitude
+    tp = simulate(synthesize(_without_harmonics(spec)), sc, "always")
+    assert _amplitude(e[k0 + 50:k1], 50.0) < 0.1 * _amplitude((tp.f_hat - tp.f)[k0 + 50:k1], 50.0)
+
+
+@pytest.mark.slow
+def test_the_harmonic_design_verifies_c_against_python(harmonic):
+    from mmdesign.verify import verify_design
+
+    for kind in ("pimo", "filtered"):
+        d = harmonic
+        if kind == "filtered":
+            from mmdesign.design import synthesize
+
+            d = synthesize(dataclasses.replace(d.spec, compensation="always", observer=dataclasses.replace(
+                d.spec.observer, kind="filtered", decay_rate=None)))
+        report = verify_design(d)
+        assert report.ok, f"{kind}: {report}"
+        assert all(r.active_mismatches == 0 for r in report.runs)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("precision", ["double", "float"])
+def test_the_harmonic_design_runs_processor_in_the_loop(harmonic, precision, tmp_path):
+    require_tool("arm-none-eabi-gcc", "qemu-system-arm")
+    sys.path.insert(0, str(ROOT / "firmware"))
+    import target  # firmware/target.py
+
+    from mmdesign.reference import simulate
+
+    d = dataclasses.replace(harmonic, spec=dataclasses.replace(harmonic.spec, precision=precision))
+    sc = d.spec.scenarios[0]
+    obj = target.cross_object(d, precision, tmp_path / precision)
+    traj = target.run_pil(target.pil_elf(d, sc, obj), d, sc)
+    rc = target.compare_to_reference(d, sc, traj, precision, simulate(d, sc, ftc=target.reference_ftc(d)))
+    assert len(traj.u) == sc.steps and rc.ok, f"{precision}: {[(s.signal, s.relative) for s in rc.signals]}"
