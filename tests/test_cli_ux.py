@@ -17,6 +17,7 @@ import pytest
 
 from mmdesign import progress
 from mmdesign.cli import build_parser
+from mmdesign.errors import DesignError
 
 from .conftest import ROOT, SPECS, run_cli, run_module
 
@@ -393,6 +394,10 @@ def test_the_default_synthesis_certifies_the_alpha_of_lmi_on_every_shipped_spec(
     spec = load_spec(path)
     assert spec.observer.synthesis == "auto"
     mm = build_multimodel(spec)
+    if spec.observer.harmonics:  # the UIMO's LMIs take no oscillators: forcing them is refused, not garbled
+        with pytest.raises(DesignError, match="takes no observer.harmonics"):
+            design_observer(mm, "lmi")
+        return
     default, full = design_observer(mm), design_observer(mm, "lmi")
     assert abs(default.alpha - full.alpha) <= 1e-6
 

@@ -17,7 +17,7 @@ from .harmonics import check_separable
 from .lq import LqGain, design_bank
 from .synthesis import choose_synthesis
 from .uimo import ObserverGains, SolverFailure, bound_explanation, largest_feasible, solve_lmi, solve_structured
-from .pimo import solve_filtered, solve_pimo
+from .pimo import PI_KINDS, solve_filtered, solve_pimo
 from .uimo_fast import solve_lmi_reduced
 from .mimo import synthesize_mimo
 
@@ -51,7 +51,11 @@ def design_observer(mm: Multimodel, synthesis: str | None = None) -> ObserverGai
     A solver failure at the requested rate (Clarabel can fail numerically beyond the bound) is
     followed by the bisection, so the message gives the largest certified rate when there is one."""
     obs = mm.spec.observer
-    solve = SOLVERS[synthesis or choose_synthesis(mm)[0]]
+    synthesis = synthesis or choose_synthesis(mm)[0]
+    if mm.nh and synthesis not in PI_KINDS:  # the spec refuses it too (KIND_KEYS): a caller's choice here
+        raise DesignError(f"synthesis {synthesis} is the UIMO's, which takes no observer.harmonics (docs/method.md, "
+                          "\"Harmonic disturbances\"); use observer.kind: pimo or filtered")
+    solve = SOLVERS[synthesis]
     failure: SolverFailure | None = None
     if obs.decay_rate is not None:
         try:
