@@ -225,3 +225,35 @@ def test_the_harmonic_design_runs_processor_in_the_loop(harmonic, precision, tmp
     traj = target.run_pil(target.pil_elf(d, sc, obj), d, sc)
     rc = target.compare_to_reference(d, sc, traj, precision, simulate(d, sc, ftc=target.reference_ftc(d)))
     assert len(traj.u) == sc.steps and rc.ok, f"{precision}: {[(s.signal, s.relative) for s in rc.signals]}"
+
+
+@pytest.mark.slow
+def test_the_api_designs_saves_and_runs_the_harmonic_spec_in_python_and_c(tmp_path):
+    """The public API on specs/numerical_harmonic.yaml: design.json round-trips the N1 = n + 3 gains (and
+    is certified again on load), and the compiled C run equals the reference's."""
+    import mmdesign
+    from mmdesign.design.artifact import design_json
+
+    path = ROOT / "specs" / "numerical_harmonic.yaml"
+    d = mmdesign.design(mmdesign.load_spec(path))
+    back = mmdesign.load_design(d.save(tmp_path / "design.json"), path)
+    assert design_json(back) == design_json(d) and back.observer.Kbar.shape == (d.mm.n + 3,)
+    py, c = mmdesign.simulate(back, "harmonic_noisy"), mmdesign.simulate(back, "harmonic_noisy", backend="c")
+    assert py.xhat.shape == (py.steps, d.mm.n + 3) and np.max(np.abs(c.u - py.u)) < 1e-12
+    assert np.max(np.abs(c.xhat - py.xhat)) < 1e-12 and np.array_equal(c.detected, py.detected)
+
+
+@pytest.mark.slow
+def test_a_monte_carlo_campaign_runs_on_the_harmonic_spec(tmp_path):
+    r = run_cli("campaign", ROOT / "specs" / "numerical_harmonic.yaml", "--runs", "8", "--workers", "1",
+                "--out", tmp_path / "mc")
+    assert r.returncode == 0, r.stderr
+    import csv
+
+    with open(tmp_path / "mc" / "results.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    gated = [row for row in rows if row["mode"] == "gated"]
+    assert len(rows) == 8 * 2 * 3 and len(gated) == 16  # 8 runs x 2 scenarios x off/always/gated
+    # every run: the step detected within 2 samples, no false alarm from the harmonic
+    assert all(row["detected"] == "1" and float(row["detection_delay"]) <= 2 and row["false_alarm"] == "0"
+               for row in gated), gated
