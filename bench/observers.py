@@ -8,6 +8,8 @@ several ``fault_variation`` settings) is designed and run through the Python ref
 * the settling of f-hat after a sensor step (samples until |f-hat - f| stays within 5% of the step),
   noise-free;
 * the f-hat error RMS on a sine, a ramp and a step sensor fault, noise-free (the paper's Fig. 9 claim).
+* on the numerical example, two more rows with ``observer.harmonics: [50]`` (pimo, filtered 0.15) and a
+  column: the period-50 part of f-hat - f when a period-50 input harmonic is added to the step run.
 
     .venv/bin/python bench/observers.py [--out docs/observers.md]
 
@@ -34,13 +36,18 @@ CASES = {  # spec: (noise std of the hold, step magnitude, hold reference)
     "reactor": (0.05, 3.0, ((0, 0.0), (1, 28.0), (121, 35.0))),
 }
 SHAPES = (("sine", {"period": 150.0}), ("ramp", {"duration": 200}), ("step", {}))
+HARMONIC = {"numerical": 0.07}  # spec: amplitude of a period-50 input harmonic (specs/numerical_harmonic.yaml)
+PERIOD = 50.0
 
 
-def settings():
-    yield "uimo", {}
-    yield "pimo", {}
+def settings(name: str):
+    yield "uimo", "uimo", {}
+    yield "pimo", "pimo", {}
     for v in VARIATIONS:
-        yield f"filtered {v:g}", {"fault_variation": v}
+        yield f"filtered {v:g}", "filtered", {"fault_variation": v}
+    if name in HARMONIC:  # observer.harmonics: docs/method.md, "Harmonic disturbances"
+        yield f"pimo, harmonics [{PERIOD:g}]", "pimo", {"harmonics": (PERIOD,)}
+        yield f"filtered 0.15, harmonics [{PERIOD:g}]", "filtered", {"fault_variation": 0.15, "harmonics": (PERIOD,)}
 
 
 def designs(name: str) -> dict:
@@ -49,10 +56,15 @@ def designs(name: str) -> dict:
 
     spec = load_spec(ROOT / "specs" / f"{name}.yaml")
     out = {}
-    for label, kw in settings():
-        kind = label.split()[0]
+    for label, kind, kw in settings(name):
         out[label] = synthesize(dataclasses.replace(spec, observer=dataclasses.replace(spec.observer, kind=kind, **kw)))
     return out
+
+
+def harmonic_share(x: np.ndarray, period: float) -> float:
+    """The amplitude of the component of x at ``period`` (a window of whole periods)."""
+    k = np.arange(len(x))
+    return float(2 * np.hypot(np.mean(x * np.sin(2 * np.pi * k / period)), np.mean(x * np.cos(2 * np.pi * k / period))))
 
 
 def settling(f_hat: np.ndarray, f: np.ndarray, start: int, size: float) -> int:
@@ -63,6 +75,7 @@ def settling(f_hat: np.ndarray, f: np.ndarray, start: int, size: float) -> int:
 
 def measure(name: str, ds: dict) -> list[dict]:
     from mmdesign.reference import simulate
+    from mmdesign.spec import FaultSignal
 
     noise, mag, hold_ref = CASES[name]
     sc = ds["uimo"].spec.scenarios[0]
@@ -81,6 +94,10 @@ def measure(name: str, ds: dict) -> list[dict]:
             if shape == "step":
                 row["settle"] = settling(run.f_hat, run.f, k0, mag)
                 row["track"] = float(np.sqrt(np.mean((run.y_true[k0:] - run.y_ref[k0:]) ** 2)))
+                if name in HARMONIC:  # the same step with the input harmonic: its share of f-hat - f after it
+                    wave = FaultSignal("sine", 0, HARMONIC[name], period=PERIOD)
+                    run = simulate(d, dataclasses.replace(sc, fault=f, noise_std=0.0, disturbance=wave), True)
+                    row["harmonic"] = harmonic_share((run.f_hat - run.f)[k0 + 50:k0 + 300], PERIOD)
         rows.append(row)
     return rows
 
@@ -88,13 +105,15 @@ def measure(name: str, ds: dict) -> list[dict]:
 def table(name: str, rows: list[dict], unit: str) -> str:
     L = [f"### {name}", "",
          "| observer | alpha | noise to f-hat, certified | measured | f-hat settling after a step (samples, 5%) "
-         f"| f-hat error RMS: sine ({unit}) | ramp ({unit}) | step ({unit}) | tracking RMS after the step ({unit}) |",
-         "|---|---|---|---|---|---|---|---|---|"]
+         f"| f-hat error RMS: sine ({unit}) | ramp ({unit}) | step ({unit}) | tracking RMS after the step ({unit}) |"
+         + (f" period-{PERIOD:g} input harmonic in f-hat - f ({unit}) |" if name in HARMONIC else ""),
+         "|---|---|---|---|---|---|---|---|---|" + ("---|" if name in HARMONIC else "")]
     for r in rows:
         bound = "1 (f-hat takes the noise)" if r["observer"] == "uimo" else (
             "-" if r["bound"] is None else f"{r['bound']:.3g}")
         L.append(f"| {r['observer']} | {r['alpha']:.4g} | {bound} | {r['measured']:.3g} | {r['settle']} | "
-                 f"{r['sine']:.3g} | {r['ramp']:.3g} | {r['step']:.3g} | {r['track']:.3g} |")
+                 f"{r['sine']:.3g} | {r['ramp']:.3g} | {r['step']:.3g} | {r['track']:.3g} |"
+                 + (f" {r['harmonic']:.2g} |" if name in HARMONIC else ""))
     return "\n".join(L) + "\n"
 
 
@@ -143,7 +162,12 @@ def main(argv: list[str] | None = None) -> int:
              "measurement noise and no fault, over samples 400..2399 of a hold (numerical: noise 0.003, "
              "reactor: 0.05 K, seed 1); the certified figure is the bound of the `filtered` synthesis (and of the "
              "`pimo` when its LMIs hold it). The fault runs are noise-free, of the first scenario of each spec, "
-             "compensation always; *settling*: samples after the step until |f-hat - f| stays within 5% of it.",
+             "compensation always; *settling*: samples after the step until |f-hat - f| stays within 5% of it. "
+             f"*Input harmonic* (numerical): the step run again with a period-{PERIOD:g} sine of amplitude "
+             f"{HARMONIC['numerical']:g} added to the plant's input (about 10% of the reference in y, "
+             "specs/numerical_harmonic.yaml); the amplitude of its period in f-hat - f over the 250 samples from "
+             "50 after the step. The `harmonics` rows carry the oscillator (docs/method.md, \"Harmonic "
+             "disturbances\"); their other columns are the oscillator's cost when no harmonic is there.",
              ""]
     ds_num = None
     for name in CASES:

@@ -86,11 +86,26 @@ def test_a_harmonic_the_sensor_cannot_see_is_refused_with_what_to_change(tmp_pat
 
 
 @pytest.fixture(scope="module")
-def harmonic():
+def harmonic_of():
+    """``harmonic_of(kind)``: the design of specs/numerical_harmonic.yaml (kind pimo) or of the same spec with
+    another observer kind, detector calibrated."""
     from mmdesign.pipeline import design
     from mmdesign.spec import load_spec
 
-    return design(load_spec(ROOT / "specs" / "numerical_harmonic.yaml"))
+    spec = load_spec(ROOT / "specs" / "numerical_harmonic.yaml")
+    cache: dict = {}
+
+    def get(kind: str):
+        if kind not in cache:
+            cache[kind] = design(dataclasses.replace(spec, observer=dataclasses.replace(spec.observer, kind=kind)))
+        return cache[kind]
+
+    return get
+
+
+@pytest.fixture(scope="module")
+def harmonic(harmonic_of):
+    return harmonic_of("pimo")
 
 
 def _without_harmonics(spec, disturbance: bool = True):
@@ -106,23 +121,31 @@ def _amplitude(x: np.ndarray, period: float) -> float:
 
 
 @pytest.mark.slow
-def test_the_harmonic_is_certified_in_numpy(harmonic):
+@pytest.mark.parametrize("kind, alpha_min", [("pimo", 0.14), ("filtered", 0.1)])
+def test_the_harmonic_is_certified_in_numpy(harmonic_of, kind, alpha_min):
+    """Every block in numpy on the N1 = n + 3 matrices; the filtered one's H2 blocks too. Measured alpha: 0.1473
+    (pimo, of the bound 0.148 = (1 - rho^2) / 2) and 0.1014 (filtered)."""
     from mmdesign.design.certificate import vertex_matrices
+    from mmdesign.design.pimo import h2_blocks
 
-    d = harmonic
+    d = harmonic_of(kind)
     g, X = d.observer, d.observer.X
-    assert d.mm.N1 == d.mm.n + 3 and g.synthesis == "pimo" and not np.any(g.Ebar)
+    assert d.mm.N1 == d.mm.n + 3 and g.synthesis == kind and not np.any(g.Ebar)
     assert np.linalg.eigvalsh(X)[0] > 0
     for row in vertex_matrices(d.mm, g):
         for N in row:
             D = (1 - 2 * g.alpha) * X - N.T @ X @ N
             assert np.linalg.eigvalsh(0.5 * (D + D.T))[0] > 0
             assert np.max(np.abs(np.linalg.eigvals(N))) < np.sqrt(1 - 2 * g.alpha)
-    assert g.alpha > 0.14  # the oscillator costs almost nothing of the bound 0.148 (1 - rho^2) / 2
+    if kind == "filtered":
+        assert all(np.linalg.eigvalsh(B)[0] > 0 for B in h2_blocks(d.mm, g))
+        assert d.certificate.noise_gain == pytest.approx(float(np.sqrt(g.Kbar @ g.X @ g.Kbar)), rel=1e-12)
+    assert g.alpha > alpha_min
 
 
 @pytest.mark.slow
-def test_f_hat_recovers_the_step_through_the_harmonic_and_the_detector_does_not_flag_it(harmonic):
+@pytest.mark.parametrize("kind", ["pimo", "filtered"])
+def test_f_hat_recovers_the_step_through_the_harmonic_and_the_detector_does_not_flag_it(harmonic_of, kind):
     """Issue 18's acceptance: period 50, a 0.1 sensor step at k = 600. With harmonics: [50], f-hat is within 5%
     of the step from 50 samples after it on; the gated detector, calibrated on this observer, reports the step
     at once and no fault in fault-free runs with the harmonic (another amplitude and phase than the
@@ -132,11 +155,11 @@ def test_f_hat_recovers_the_step_through_the_harmonic_and_the_detector_does_not_
     from mmdesign.pipeline import design
     from mmdesign.reference import simulate
 
-    d = harmonic
+    d = harmonic_of(kind)
     sc, noisy = d.spec.scenarios
     tr = simulate(d, sc, "gated")
     err = np.abs(tr.f_hat - tr.f)[650:]
-    assert np.max(err) <= 0.05 * 0.1, np.max(err)  # measured 5.6e-7
+    assert np.max(err) <= 0.05 * 0.1, np.max(err)  # measured 5.6e-7 (pimo) and 1.4e-6 (filtered)
     assert not tr.detected[:600].any() and tr.detected[601:603].all()
     free = dataclasses.replace(sc, fault=None, disturbance=FaultSignal("sine", 17, 0.1, period=50.0))
     assert not simulate(d, free, "gated").detected.any()
@@ -144,12 +167,13 @@ def test_f_hat_recovers_the_step_through_the_harmonic_and_the_detector_does_not_
 
     plain = design(_without_harmonics(d.spec, disturbance=False))
     tp = simulate(plain, sc, "gated")
-    assert _amplitude((tp.f_hat - tp.f)[300:600], 50.0) > 0.02  # measured 0.029
+    assert _amplitude((tp.f_hat - tp.f)[300:600], 50.0) > 0.02  # measured 0.029 (pimo)
     assert simulate(plain, free, "gated").detected.any()
-    # and the harmonic costs the detector nothing: calibrated without it, the thresholds are the same
+    # calibrated without the harmonic in its runs (nu 0.0287 against 0.0289 with it for pimo, 0.00496 against
+    # 0.00526 for filtered), the detector of the observer with the oscillator does not flag it either
     blind = design(dataclasses.replace(d.spec, scenarios=_without_harmonics(d.spec, disturbance=False).scenarios))
-    assert blind.detector.nu == pytest.approx(d.detector.nu, rel=0.05)
     assert not simulate(blind, free, "gated").detected.any()
+    assert simulate(blind, sc, "gated").detected[601:603].all()
 
 
 @pytest.mark.slow
@@ -195,17 +219,11 @@ def test_the_harmonic_is_estimated_on_a_plant_it_was_not_tuned_for():
 
 
 @pytest.mark.slow
-def test_the_harmonic_design_verifies_c_against_python(harmonic):
+def test_the_harmonic_design_verifies_c_against_python(harmonic_of):
     from mmdesign.verify import verify_design
 
     for kind in ("pimo", "filtered"):
-        d = harmonic
-        if kind == "filtered":
-            from mmdesign.design import synthesize
-
-            d = synthesize(dataclasses.replace(d.spec, compensation="always", observer=dataclasses.replace(
-                d.spec.observer, kind="filtered", decay_rate=None)))
-        report = verify_design(d)
+        report = verify_design(harmonic_of(kind))
         assert report.ok, f"{kind}: {report}"
         assert all(r.active_mismatches == 0 for r in report.runs)
 

@@ -75,7 +75,12 @@ def solve_filtered(mm: Multimodel, alpha: float, variation: float | None = None)
     gamma = cp.Variable((1, 1))
     eye = np.eye(N1)
     ez = fault_row(mm)  # z = e_f, the fault-estimate error
-    cons = [X >> eye, X << KAPPA * eye, cp.bmat([[gamma, W.T], [W, X]]) >> 0]
+    # X >= I, X <= KAPPA I fix the scale as in the pimo LMIs. With observer.harmonics they are left out: the
+    # H2 blocks fix the scale themselves (X > A_j' X A_j + e_f e_f'), and with them Clarabel stops on a
+    # numerical error at every decay rate above 3.5e-4 on the numerical example (docs/method.md,
+    # "Harmonic disturbances"); without harmonics they stay, so existing designs do not move
+    scale = [X >> eye, X << KAPPA * eye] if not mm.nh else []
+    cons = [*scale, cp.bmat([[gamma, W.T], [W, X]]) >> 0]
     # objective: L' X L (the noise) + variation^2 X_ff (the fault's random walk enters at e_f)
     # + B-bar_d' X B-bar_d (a process disturbance, observer.disturbance_input)
     for Cj in mm.Cbar:
