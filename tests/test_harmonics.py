@@ -34,6 +34,9 @@ def _problem(text: str) -> str:
     ("{decay_rate: 0.1, kind: pimo, harmonics: []}", "observer.harmonics: is a list of 0 entries, expected a list of 1 to 8"),
     ("{decay_rate: 0.1, kind: filtered, harmonics: [50, fifty]}", "observer.harmonics[1]: is a string ('fifty')"),
     ("{decay_rate: 0.1, kind: pimo, harmonics: [50, 50.0]}", "observer.harmonics[1]: repeats the period 50"),
+    ("{decay_rate: 0.1, kind: pimo, harmonics: [2, 3, 4, 5, 6, 7, 8, 9, 10]}", "is a list of 9 entries, expected a list of 1 to 8"),
+    ("{decay_rate: 0.1, kind: pimo, harmonics: [50], disturbance_input: [[1.0], [1.0, 0.5]]}",
+     "observer.disturbance_input: is not used by observer kind 'pimo'"),
     ("{decay_rate: 0.1, harmonics: [50]}", "observer.harmonics: is not used by observer kind 'uimo' (the default)"),
 ])
 def test_bad_harmonics_are_one_located_line(observer, message):
@@ -64,6 +67,10 @@ def test_the_oscillators_sit_after_the_fault_in_x_bar():
         assert np.allclose(np.abs(modes), 1.0) and np.allclose(np.max(np.angle(modes)), 2 * np.pi / period)
         assert np.array_equal(mm.Abar[:n, blk.start], mm.Bcf)  # d(k) enters along B_i without disturbance_input
     assert all(c[n] == mm.F and not np.any(c[n + 1:]) for c in mm.Cbar) and mm.Tbar[n] == mm.T
+    along = parse_spec(mutate(OBSERVER, "observer: {decay_rate: 0.1, kind: filtered, harmonics: [50],\n"
+                                        "           disturbance_input: [[2.0], [0.0, 3.0]]}\n"), "s.yaml")
+    mh = build_multimodel(along)
+    assert np.array_equal(mh.Abar[:n, n + 1], [2.0, 0.0, 3.0]) and not np.any(mh.Abar[:n, n + 2])
 
 
 def test_a_harmonic_the_sensor_cannot_see_is_refused_with_what_to_change(tmp_path):
@@ -230,19 +237,21 @@ def test_the_harmonic_design_verifies_c_against_python(harmonic_of):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("precision", ["double", "float"])
-def test_the_harmonic_design_runs_processor_in_the_loop(harmonic, precision, tmp_path):
+def test_the_harmonic_design_runs_processor_in_the_loop(harmonic_of, precision, tmp_path):
     require_tool("arm-none-eabi-gcc", "qemu-system-arm")
     sys.path.insert(0, str(ROOT / "firmware"))
     import target  # firmware/target.py
 
     from mmdesign.reference import simulate
 
-    d = dataclasses.replace(harmonic, spec=dataclasses.replace(harmonic.spec, precision=precision))
-    sc = d.spec.scenarios[0]
-    obj = target.cross_object(d, precision, tmp_path / precision)
-    traj = target.run_pil(target.pil_elf(d, sc, obj), d, sc)
-    rc = target.compare_to_reference(d, sc, traj, precision, simulate(d, sc, ftc=target.reference_ftc(d)))
-    assert len(traj.u) == sc.steps and rc.ok, f"{precision}: {[(s.signal, s.relative) for s in rc.signals]}"
+    for kind in ("pimo", "filtered"):
+        d = harmonic_of(kind)
+        d = dataclasses.replace(d, spec=dataclasses.replace(d.spec, precision=precision))
+        sc = d.spec.scenarios[0]
+        obj = target.cross_object(d, precision, tmp_path / f"{kind}-{precision}")
+        traj = target.run_pil(target.pil_elf(d, sc, obj), d, sc)
+        rc = target.compare_to_reference(d, sc, traj, precision, simulate(d, sc, ftc=target.reference_ftc(d)))
+        assert len(traj.u) == sc.steps and rc.ok, f"{kind} {precision}: {[(s.signal, s.relative) for s in rc.signals]}"
 
 
 @pytest.mark.slow
