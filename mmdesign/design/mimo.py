@@ -24,7 +24,7 @@ from ..errors import DesignError
 from ..model_mimo import MimoMultimodel, build_mimo_multimodel
 from ..spec import Spec
 from .certificate import Certificate, certify
-from .uimo import KAPPA, ObserverGains, bound_explanation, largest_feasible, largest_margin
+from .uimo import KAPPA, ObserverGains, SolverFailure, bound_explanation, largest_feasible, largest_margin
 
 RANK_TOL = 1e-9  # relative tolerance of the rank tests
 
@@ -207,17 +207,23 @@ def design_observer_mimo(mm: MimoMultimodel) -> ObserverGains:
     def solve(mm_: MimoMultimodel, a: float) -> ObserverGains | None:
         return solve_lmi_mimo(mm_, a, E0, Pi)
 
+    failure: SolverFailure | None = None
     if obs.decay_rate is not None:
-        g = solve(mm, obs.decay_rate)
+        try:
+            g = solve(mm, obs.decay_rate)
+        except SolverFailure as exc:  # a numerical failure, not a proof of infeasibility: bisect
+            g, failure = None, exc
         if g is not None:
             return g
     best = largest_feasible(mm, solve)
+    note = f" (the solver failed: {failure})" if failure is not None else ""
     if best is None:
-        raise DesignError(f"the LMIs (23)-(24) are infeasible for every decay rate: {bound_explanation(mm)}")
+        raise DesignError(f"the LMIs (23)-(24) are infeasible for every decay rate{note}: {bound_explanation(mm)}; "
+                          "scale the states to similar magnitudes")
     if obs.decay_rate is None:
         return best
-    raise DesignError(f"the LMIs (23)-(24) are infeasible at observer.decay_rate = {obs.decay_rate:g}; the largest "
-                      f"certified decay rate is {best.alpha:.6g}, because {bound_explanation(mm)}. Set "
+    raise DesignError(f"the LMIs (23)-(24) are not certified at observer.decay_rate = {obs.decay_rate:g}{note}; the "
+                      f"largest certified decay rate is {best.alpha:.6g}, because {bound_explanation(mm)}. Set "
                       f"observer.decay_rate below {best.alpha:.6g} or to 'max'")
 
 
