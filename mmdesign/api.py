@@ -27,7 +27,7 @@ from .design.lq import LqGain
 from .design.artifact import design_json
 from .design.artifact import load_design as load_design_file
 from .design.artifact import summary as summary_text
-from .errors import VerifyError
+from .errors import DesignError, VerifyError
 from .outputs import atomic_file
 from .pipeline import design as design_stage
 from .pipeline import generate as generate_stage
@@ -35,10 +35,12 @@ from .plant import NonlinearPlant
 from .plots import run_figure
 from .reference import Plant, modes, simulate as simulate_stage, simulate_with
 from .reference import Trajectory as StageTrajectory
+from .reference_mimo import simulate_mimo
 from .spec import Scenario
 from .spec import Spec as StageSpec
 from .spec import parse_spec
 from .spec import load_spec as load_spec_stage
+from .spec import require_siso
 from .verify import VerifyReport, verify_design
 
 __all__ = ["Spec", "PartialModel", "Design", "Controller", "Summary", "Trajectory", "GeneratedController",
@@ -205,7 +207,10 @@ class Controller:
     def closed_loop(self):
         """The closed loop of partial model i under its own law, as a discrete ``control.StateSpace``:
         state [x_i(k); e(k)], input y_c(k+1), output y_i(k) (:func:`mmdesign.control_io.closed_loop_matrices`).
-        Its poles are :attr:`poles`; its DC gain is 1 (integral action)."""
+        Its poles are :attr:`poles`; its DC gain is 1 (integral action). Not for a MIMO design yet (issue 19)."""
+        if self.B.ndim == 2 or self.C.ndim == 2:
+            raise DesignError("closed_loop() of a MIMO controller is not implemented yet (issue 19); its gain K "
+                              "and poles are available")
         A, B, C = closed_loop_matrices(self.A, self.B, self.C, self.K, self.T)
         n = self.A.shape[0] - 1
         return state_space(A, B, C, self.T, ["y_ref"], ["y"], [f"x{self.index}_{j}" for j in range(n)] + ["e"],
@@ -342,6 +347,13 @@ def simulate(design: StageDesign, scenario: str | Scenario | None = None, compen
     """
     if backend not in ("python", "c"):
         raise ValueError(f"backend {backend!r}: expected 'python' or 'c'")
+    if not design.spec.is_siso:  # issue 19: the Python reference only, on the multimodel
+        if backend != "python":
+            require_siso(design.spec, "MIMO C generation (simulate backend 'c')")
+        if plant is not None:
+            require_siso(design.spec, "a MIMO closed loop against a plant: section")
+        mode = design.spec.compensation if compensation is None else compensation
+        return simulate_mimo(design, _scenario(design, scenario), ftc=mode)  # type: ignore[return-value]
     mode = design.spec.compensation if compensation is None else compensation
     allowed = modes(design)
     if not isinstance(mode, bool) and mode not in allowed:

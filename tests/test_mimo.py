@@ -315,6 +315,20 @@ def test_check_design_and_simulate_run_on_a_mimo_spec(tmp_path, capsys):
     assert header[:4] == ["k", "y_ref_0", "y_ref_1", "y_meas_0"] and "f_hat_1" in header
 
 
+def test_the_python_api_designs_and_simulates_a_mimo_spec_and_refuses_the_rest(tmp_path):
+    import mmdesign
+
+    d = mmdesign.design(duo())
+    assert "MIMO: m = 2 inputs" in d.summary() and d.controller(1).K.shape == (2, 4)
+    run = mmdesign.simulate(d, "run")
+    assert run.f_hat.shape == (300, 2) and np.abs(run.f_hat[-1] - [0.1, -0.05]).max() < 1e-9
+    for call in (lambda: mmdesign.simulate(d, "run", backend="c"), lambda: d.controller(0).closed_loop(),
+                 lambda: mmdesign.generate(duo(), tmp_path / "gen"), lambda: mmdesign.verify(d)):
+        with pytest.raises(DesignError, match=r"not implemented yet \(issue 19\)"):
+            call()
+    assert not (tmp_path / "gen").exists()
+
+
 # --------------------------------------------------------------------------- the three-tank benchmark
 
 @pytest.fixture(scope="module")
