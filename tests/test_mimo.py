@@ -238,6 +238,21 @@ def test_the_mimo_loop_tracks_every_output_and_estimates_both_faults(duo_design)
     assert on.active[0] == 0 and on.active[-1] == 1  # the operating point moved to model 1's zone
 
 
+@pytest.mark.parametrize("supervisor", [
+    "{criterion: prediction, zeta: 1.0, beta: 1.0, delta: 0.2}",
+    "{criterion: fictitious_reference, zeta: 1.0, beta: 1.0, delta: 0.2, hysteresis: 0.2, dwell: 3}",
+    "{criterion: blend}",
+    "{criterion: activation, transfer: none}",
+])
+def test_every_supervisor_rule_runs_with_vector_errors_and_tracks(supervisor):
+    """The criteria of (50) on the squared Euclidean norm of the vector errors, the blend and the
+    shared integrator: each loop tracks both outputs and estimates both faults."""
+    d = synthesize(duo("supervisor: {hysteresis: 0.1}", f"supervisor: {supervisor}"))
+    run = simulate_mimo(d, d.spec.scenarios[0], "always")
+    assert np.abs(run.y_true[-20:] - run.y_ref[-20:]).max() < 1e-3, supervisor
+    assert np.abs(run.f_hat[-1] - run.f[-1]).max() < 1e-9
+
+
 def test_the_mimo_loop_holds_on_a_perturbed_plant(duo_design):
     """Against the multimodel with every A_i scaled by 0.97 and B_i by 1.1 (a plant it was not designed
     on): without compensation the integrators track both measured outputs; with it they track the
