@@ -552,7 +552,7 @@ IDENTIFICATION = (
     Key("fit_centers", "`true` or `false`", "also fit the activation centers and sigma (and write them); otherwise "
         "keep the spec's", {"type": "boolean"}, default=False),
     Key("offsets", "`true` or `false`", "also fit an output offset per partial model and write each model at its "
-        "operating point (u0 = its center, y0 the fitted offset, states as deviations): the affine form of "
+        "operating point (u0 = its center, y0 the fitted offset, x0 such that the zero state is the record's rest at its first input, where the scenarios start): the affine form of "
         "docs/method.md, \"Operating points\"; otherwise the paper's offset-free form (1)", {"type": "boolean"},
         default=False),
     Key("validation_fraction", "number in [0.05, 0.9]", "the last part of the record that validates; the rest trains",

@@ -1,7 +1,7 @@
 # yaml-language-server: $schema=../mmdesign/spec.schema.json
 # mmdesign: written by `mmdesign identify reactor_plant.yaml --excite`; every section but partial_models and name is the source's.
-# mmdesign: Source sha256 8f3cd818ffc9093a; data: excitation of the plant (seed 1, 1800 samples, levels in [0, 230], holds of 30-120 samples, noise 0.05).
-# mmdesign: Validation NRMSE 0.0660, RMSE 0.6274, peak error 2.293 at k = 1480; training input range [0, 220.551].
+# mmdesign: Source sha256 8488546bebcbda6d; data: excitation of the plant (seed 1, 1800 samples, levels in [0, 230], holds of 30-120 samples, noise 0.05).
+# mmdesign: Validation NRMSE 0.0554, RMSE 0.5271, peak error 1.761 at k = 1480; training input range [0, 220.551].
 # The jacketed batch reactor from first principles, the plant of which the paper's section 6.2
 # identifies a multimodel (docs/identification.md). specs/reactor_plant.yaml is the source: its
 # `plant:` section is the nonlinear model, `identification:` says how `mmdesign identify` fits a
@@ -65,7 +65,8 @@ plant:
   output: theta_r           # the measured reactor temperature
   integrator: {method: cvodes, abstol: 1.0e-12, reltol: 1.0e-12}   # or {method: rk, steps: 4}
 identification:
-  orders: [2, 2, 1]         # per partial model, as the paper's
+  orders: [2, 2, 2]         # per partial model (the paper's third is first order: docs/identification.md)
+  offsets: true             # fit each model's operating point (u0 = its center, y0): the f-hat bias at a hold
   nrmse_max: 0.08           # refuse a model whose validation NRMSE is above
   fit_centers: false        # keep the centers and sigma below
   validation_fraction: 0.3  # the last 30 % of the record validates
@@ -76,25 +77,28 @@ identification:
     levels: [0.0, 230.0]    # W: below boiling (see the top)
     noise_std: 0.05         # K, measurement noise
     seed: 1
-partial_models:   # identified by output error, orders [2, 2, 1]
-  # partial model 0 (center 40): eigenvalues [0.977983, -0.116393], DC gain 0.234004
-  - A: [[0.861589498085027, 1.0], [0.11383068574464955, 0.0]]
-    B: [[0.03694327491718234], [-0.031191511539030842]]
+partial_models:   # identified by output error, orders [2, 2, 2]
+  # partial model 0 (center 40): eigenvalues [0.976692, -0.122963], DC gain 0.230526
+  - A: [[0.8537287356472831, 1.0], [0.12009680109834156, 0.0]]
+    B: [[0.03961325171548624], [-0.033579365176626665]]
     C: [[1.0, 0.0]]
-  # partial model 1 (center 125): eigenvalues [0.973376, -0.478746], DC gain 0.203973
-  - A: [[0.49462992988065113, 1.0], [0.46599958770559646, 0.0]]
-    B: [[0.013991988853714303], [-0.005961456889781992]]
+    operating_point: {u: 40.0, x: [9.221028114646757, -0.23575862765811967], y: 10.268264151837874}
+  # partial model 1 (center 125): eigenvalues [0.973448, -0.120411], DC gain 0.237361
+  - A: [[0.8530371116309897, 1.0], [0.11721393027491182, 0.0]]
+    B: [[0.04923198191455651], [-0.04217073601001107]]
     C: [[1.0, 0.0]]
-  # partial model 2 (center 210): eigenvalues [0.975913], DC gain 0.20089
-  - A: [[0.9759134408613275]]
-    B: [[0.004838752601986747]]
-    C: [[1.0]]
+    operating_point: {u: 125.0, x: [29.67013954829158, -1.7935883329910312], y: 26.278050600028813}
+  # partial model 2 (center 210): eigenvalues [0.976176, -0.0667905], DC gain 0.25259
+  - A: [[0.9093854043965239, 1.0], [0.06519931960781308, 0.0]]
+    B: [[0.060766108665995355], [-0.05434646083126978]]
+    C: [[1.0, 0.0]]
+    operating_point: {u: 210.0, x: [53.043927027289506, -7.954328823060891], y: 41.833875891889726}
 activation:
   variable: u
   centers: [40.0, 125.0, 210.0]   # W
   sigma: 60.0                     # W
 fault: {F: 1.0}
-# Gated compensation (docs/method.md): the identified model's error (about 0.4 K at the hold) would
+# Gated compensation (docs/method.md): the identified model's error (about 0.3 K at the hold) would
 # otherwise be compensated as if it were a sensor fault. The detector's drift and threshold are
 # calibrated on fault-free runs against the plant: section above and 16 plants drawn from its
 # uncertainty, at 0.05 K noise; it arms on evidence: after each reference change, once the fault

@@ -250,6 +250,7 @@ def test_c_and_python_agree_against_the_nonlinear_reactor(identified_design):
     report = verify_design(d, plant=plant)
     print("\n" + report.text())
     assert report.ok and all(r.tolerance == 1e-9 for r in report.runs)
+    assert all(r.active_mismatches == 0 for r in report.runs)  # `active` identical, sample by sample
     from mmdesign.reference import modes
 
     assert "gated" in modes(d)  # the shipped identified reactor compensates gated by its detector
@@ -285,29 +286,35 @@ def test_simulate_against_the_nonlinear_plant_with_both_backends(tmp_path):
 
 @pytest.mark.slow
 def test_identification_with_offsets_fits_operating_points(tmp_path):
-    """identification.offsets (issue 14): on the reactor the fitted output offsets give a better validation
-    NRMSE than the offset-free form, the spec it writes has every model at an operating point (u0 = its
-    center), and a known affine multimodel's record is reproduced to the noise."""
-    src = (SPECS / "reactor_plant.yaml").read_text().replace("identification:\n", "identification:\n  offsets: true\n", 1)
-    (tmp_path / "rp.yaml").write_text(src)
-    out = tmp_path / "affine.yaml"
+    """identification.offsets (issue 14): the shipped reactor_identified (offsets: true) has a better
+    validation NRMSE than the offset-free fit of the same orders, every model at an operating point
+    (u0 = its center, x0 its state shifted so that the zero state is the record's rest at u(0), where
+    the plant starts), and its multimodel, run with those operating points, reproduces the record's
+    validation part with the NRMSE its header states."""
+    src = (SPECS / "reactor_plant.yaml").read_text()
+    assert "\n  offsets: true " in src
+    (tmp_path / "rp.yaml").write_text(src.replace("\n  offsets: true ", "\n  offsets: false", 1))
+    out = tmp_path / "free.yaml"
     res = run_module("identify", str(tmp_path / "rp.yaml"), "--excite", "--out", str(out), cwd=ROOT)
     assert res.returncode == 0, res.stderr
-    nrmse_affine = float(next(x for x in res.stdout.splitlines() if x.startswith("fit:")).split("validation NRMSE ")[1].split()[0])
+    nrmse_free = float(next(x for x in res.stdout.splitlines() if x.startswith("fit:")).split("validation NRMSE ")[1].split()[0])
     shipped = (SPECS / "reactor_identified.yaml").read_text()
-    nrmse_free = float(shipped.split("Validation NRMSE ")[1].split(",")[0])
+    nrmse_affine = float(shipped.split("Validation NRMSE ")[1].split(",")[0])
     assert nrmse_affine < nrmse_free, (nrmse_affine, nrmse_free)
     from mmdesign.spec import load_spec
 
-    got = load_spec(out)
+    assert all(m.operating_point is None for m in load_spec(out).partial_models)
+    got = load_spec(SPECS / "reactor_identified.yaml")
     assert [m.operating_point.u for m in got.partial_models] == list(got.activation.centers)
-    assert all(not np.any(m.operating_point.x) for m in got.partial_models)
-    # the identified multimodel reproduces the record's validation part with its offsets
     from mmdesign.model import simulate_multimodel
 
     rec = read_record(SPECS / "data" / "reactor_excite.csv", got.sampling_time)
+    for m in got.partial_models:  # the zero state is the model's rest at the record's first input
+        np.testing.assert_allclose(m.operating_point.x, np.linalg.solve(np.eye(m.n) - m.A, m.B.ravel())
+                                   * (m.operating_point.u - rec.u[0]), rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(m.a, -m.B.ravel() * rec.u[0], rtol=0, atol=1e-12)
     y_hat = simulate_multimodel([(m.A, m.B, m.C) for m in got.partial_models], got.activation.centers,
                                 got.activation.sigma, rec.u, [(m.a, m.c0) for m in got.partial_models])
     v = slice(int(round(0.7 * rec.steps)), rec.steps)
     err = rec.y[v] - y_hat[v]
-    assert float(np.linalg.norm(err) / np.linalg.norm(rec.y[v] - np.mean(rec.y[v]))) < nrmse_free
+    assert abs(float(np.linalg.norm(err) / np.linalg.norm(rec.y[v] - np.mean(rec.y[v]))) - nrmse_affine) < 1e-4

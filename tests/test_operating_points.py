@@ -3,7 +3,6 @@ y_i = y0 + C (x - x0), through spec, model, design, reference, C, verify, PIL, l
 """
 from __future__ import annotations
 
-import dataclasses
 import sys
 
 import numpy as np
@@ -11,6 +10,8 @@ import pytest
 
 from mmdesign.errors import SpecError
 from mmdesign.spec import parse_spec
+
+from bench.multimodels import on_plant
 
 from .conftest import ROOT, SPECS, require_tool
 from .test_spec import MINIMAL, mutate
@@ -63,11 +64,12 @@ def test_bad_operating_point_exits_2_through_the_cli(tmp_path):
 
 def test_a_spec_without_operating_points_generates_no_affine_code():
     """The paper's form is generated as before (the golden tests hold every byte of generated/)."""
-    for name in ("numerical", "reactor", "reactor_identified"):
+    for name in ("numerical", "reactor", "reactor_plant"):
         text = (ROOT / "generated" / name / f"{name}.c").read_text()
         assert "AOFF" not in text and "UOFF" not in text and "y_off" not in text, name
-    text = (ROOT / "generated" / "reactor_linearized" / "reactor_linearized.c").read_text()
-    assert "REACTOR_LINEARIZED_UOFF[3]" in text and "y_off" in text
+    for name in ("reactor_linearized", "reactor_identified"):  # operating points: linearised, identified
+        text = (ROOT / "generated" / name / f"{name}.c").read_text()
+        assert f"{name.upper()}_UOFF[3]" in text and "y_off" in text, name
 
 
 # ----------------------------------------------------------------- an affine multimodel of our own
@@ -126,27 +128,7 @@ def test_affine_controller_runs_processor_in_the_loop(affine_design, precision, 
     assert len(traj.u) == sc.steps and rc.ok, [(s.signal, s.relative) for s in rc.signals]
 
 
-# ----------------------------------------------------------------- the linearised reactor on its plant
-
-
-def _on_plant(spec, d, values=None):
-    """(f-hat bias, gated tracking RMS) over a settled 35 K hold with 0.05 K noise, and |f-hat - 3| after
-    50 samples of a +3 K sensor step (noise-free), against the spec's nonlinear plant."""
-    from mmdesign.plant import NonlinearPlant
-    from mmdesign.reference import simulate
-    from mmdesign.uncertainty import with_parameters
-
-    plant_spec = spec.plant if values is None else with_parameters(spec.plant, values)
-    plant = NonlinearPlant(plant_spec, spec.sampling_time)
-    base = spec.scenarios[0]
-    hold = dataclasses.replace(base, steps=600, reference=((0, 35.0),), fault=None, noise_std=0.05, seed=5)
-    tr = simulate(d, hold, "gated", plant=plant)
-    window = slice(300, 600)
-    bias = float(np.mean(tr.f_hat[window]))
-    rms = float(np.sqrt(np.mean((tr.y_true[window] - 35.0) ** 2)))
-    step = dataclasses.replace(hold, fault=dataclasses.replace(base.fault, start=300, magnitude=3.0), noise_std=0.0)
-    st = simulate(d, step, "always", plant=plant)
-    return bias, rms, float(np.max(np.abs(st.f_hat[350:600] - 3.0)))
+# ----------------------------------------------------------------- the linearised and identified reactors on their plant
 
 
 @pytest.mark.slow
@@ -160,13 +142,26 @@ def test_the_linearised_reactor_on_its_nonlinear_plant(design_of):
     from mmdesign.spec import load_spec
 
     spec = load_spec(SPECS / "reactor_linearized.yaml")
-    bias, rms, step = _on_plant(spec, design_of("reactor_linearized"))
-    assert abs(bias) <= 0.3 and rms <= 0.05 and step <= 0.3, (bias, rms, step)
+    p = on_plant(spec, design_of("reactor_linearized"))
+    assert abs(p.bias) <= 0.3 and p.rms <= 0.05 and p.step_error <= 0.3, p
     src = load_spec(SPECS / "reactor_plant.yaml")
     text, _ = linearize_spec(src, (SPECS / "reactor_plant.yaml").read_text(), max_offset=10.0, name="jacobian")
     free = parse_spec(text, "jacobian.yaml")
-    bias_free, _, _ = _on_plant(free, design(free))
-    assert abs(bias_free) > 3.0, bias_free
+    assert abs(on_plant(free, design(free)).bias) > 3.0
+
+
+@pytest.mark.slow
+def test_the_identified_reactor_on_its_nonlinear_plant(design_of):
+    """The shipped specs/reactor_identified.yaml (make generate: identify --excite with
+    identification {offsets: true, orders: [2, 2, 2]}) meets the same acceptance against its plant:
+    |f-hat bias| <= 0.3 K and tracking RMS <= 0.05 K at the settled hold with 0.05 K noise, a +3 K
+    step estimated within 0.3 K after 50 samples."""
+    from mmdesign.spec import load_spec
+
+    spec = load_spec(SPECS / "reactor_identified.yaml")
+    assert spec.identification.offsets and all(m.operating_point is not None for m in spec.partial_models)
+    p = on_plant(spec, design_of("reactor_identified"))
+    assert abs(p.bias) <= 0.3 and p.rms <= 0.05 and p.step_error <= 0.3, p
 
 
 @pytest.mark.slow

@@ -1,8 +1,6 @@
 """``mmdesign identify``: a spec and a record in, the spec with identified partial models out."""
 from __future__ import annotations
 
-import numpy as np
-
 from pathlib import Path
 from typing import Any
 
@@ -72,7 +70,7 @@ def spec_text(ident: Identified, text: str, name: str | None, command: str, sha2
     f = ident.figures
     comments = [f"partial model {i} (center {c:.6g}): eigenvalues {eigenvalue_text(m.eigenvalues)}, DC gain "
                 f"{m.dc_gain:.6g}" for i, (m, c) in enumerate(zip(ident.models, ident.centers))]
-    points = [(m.point[0], np.zeros(len(m.A)), m.point[1]) for m in ident.models if m.point is not None]
+    points = [(m.point[0], m.x0, m.point[1]) for m in ident.models if m.point is not None]
     entries = {"partial_models": partial_models_text([(m.A, m.B, m.C) for m in ident.models], comments, points=points,
                                                      head=f"identified by output error, orders "
                                                           f"{[len(m.A) for m in ident.models]}")}

@@ -185,13 +185,15 @@ class FittedModel:
     A: np.ndarray
     B: np.ndarray
     C: np.ndarray
-    point: tuple[float, float] | None = None  # (u0, y0) with identification.offsets; states are deviations
+    point: tuple[float, float] | None = None  # (u0, y0) with identification.offsets
+    x0: np.ndarray | None = None  # the operating point's state; zero state = rest at the record's u(0)
 
     @property
     def offsets(self) -> tuple[np.ndarray, float]:
         """(a, c0) of x(k+1) = A x + B u + a, y = C x + c0: the affine terms of :class:`PartialModel` at
-        the operating point (u0, x0 = 0, y0)."""
-        op = None if self.point is None else OperatingPoint(self.point[0], np.zeros(len(self.A)), self.point[1])
+        the operating point (u0, x0, y0)."""
+        op = None if self.point is None else OperatingPoint(
+            self.point[0], np.zeros(len(self.A)) if self.x0 is None else self.x0, self.point[1])
         m = PartialModel(self.A, self.B, self.C, operating_point=op)
         return m.a, m.c0
 
@@ -290,7 +292,7 @@ def fit(record: Record, orders: Sequence[int], centers: Sequence[float], sigma: 
     up, uk = ca.SX.sym("up"), ca.SX.sym("uk")
     parts = np.concatenate([[0], np.cumsum(sizes)]).astype(int)
     mats = [_matrices(ths[parts[i]:parts[i + 1]], n, ca) for i, n in enumerate(orders)]
-    # identification.offsets: model i at the operating point (u0 = its center, y0 = d_i, x0 = 0), i.e.
+    # identification.offsets: model i at the operating point (u0 = its center, y0 = d_i; in deviation states), i.e.
     # x_i(k+1) = A_i x_i + B_i (u - c_i), y_i = C_i x_i + d_i, with the d_i fitted too
     ds = ca.SX.sym("d", Nm if settings.offsets else 0)
     offs = [(-B * acs[i], ds[i]) for i, (_, B, _) in enumerate(mats)] if settings.offsets else None
@@ -361,8 +363,13 @@ def fit(record: Record, orders: Sequence[int], centers: Sequence[float], sigma: 
     models = []
     for i, n in enumerate(orders):
         A, B, C = _matrices(theta[parts[i]:parts[i + 1]], n)
+        A, B = np.array(A, dtype=float), np.array(B) * ys / us
         point = (float(centers[i]), float(d_fit[i])) if d_fit is not None else None
-        models.append(FittedModel(np.array(A, dtype=float), np.array(B) * ys / us, np.array(C), point))
+        # the fit's deviation states are at rest at u(0) where x_i = (I - A_i)^-1 B_i (u(0) - c_i); shifted by
+        # that, the zero state is the record's rest, which is where the plant (and every scenario) starts:
+        # x0_i = (I - A_i)^-1 B_i (c_i - u(0)), so a_i = -B_i u(0) and c0_i = d_i - C_i x0_i
+        x0 = np.linalg.solve(np.eye(n) - A, B.ravel() * (centers[i] - u[0])) if d_fit is not None else None
+        models.append(FittedModel(A, B, np.array(C), point, x0))
     y_model = simulate_multimodel([(m.A, m.B, m.C) for m in models], centers, sigma, u,
                                   [m.offsets for m in models] if settings.offsets else None)
     shares = activation_values(np.concatenate([[u[0]], u[:n_train - 1]]), centers, sigma).mean(axis=0)
