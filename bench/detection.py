@@ -7,7 +7,11 @@ compiled closed loop of each variant's generated C, the spec's campaign scenario
 detector of one synthesized design with other detector settings or another calibration set; the
 table is what docs/method.md ("Detection on the real plant") records for the choice.
 
-    .venv/bin/python bench/detection.py [SPEC] [--runs 200] [--seed 1]
+``--nominal`` adds the other half of the comparison: each variant on the spec's own plant, the
+campaign's cases and noise seeds of docs/campaign.md (``mmdesign.campaign.run_plant_campaign``, the
+Python reference loop), gated only: the figures that issue 16 asks to stay unchanged or better.
+
+    .venv/bin/python bench/detection.py [SPEC] [--runs 200] [--seed 1] [--nominal] [--variants I,J]
 """
 from __future__ import annotations
 
@@ -23,6 +27,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from mmdesign.calibrate import CALIBRATION_SEED, calibrate  # noqa: E402
+from mmdesign.campaign import PLANT_SEEDS, phases, plant_cases, run_plant_campaign  # noqa: E402
 from mmdesign.campaign_engine import Job, execute  # noqa: E402
 from mmdesign.campaign_loop import loop_sources, nonlinear_plant_functions  # noqa: E402
 from mmdesign.campaign_report import paired, table  # noqa: E402
@@ -89,12 +94,37 @@ def figures(d: Design, runs: int, seed: int) -> tuple[dict, float]:
     }, seconds
 
 
+def nominal(d: Design, seeds: tuple[int, ...] = PLANT_SEEDS) -> list:
+    """The gated rows of docs/campaign.md's nominal-plant table for the detector of ``d``."""
+    rows = run_plant_campaign(d, NonlinearPlant(d.spec.plant, d.spec.sampling_time), seeds=seeds)
+    return [r for r in rows if r.mode == "gated"]
+
+
+def nominal_table(spec, results: list[tuple[str, list]]) -> list[str]:
+    """Case by case, the variants' gated figures on the spec's plant, side by side."""
+    names = [ph for ph, *_ in phases(spec, max(sc.steps for sc in plant_cases(spec)))]
+    lines = [f"Gated on the nominal plant of {spec.name} (docs/campaign.md's cases and seeds):", "",
+             "| case | variant | " + " | ".join(f"RMS {n}" for n in names) + " | RMS after | delay | false alarms |",
+             "|---|---|" + "---|" * len(names) + "---|---|---|"]
+    for i, case in enumerate(r.case for r in results[0][1]):
+        for label, rows in results:
+            r = rows[i]
+            delay = "-" if not r.sensor_fault else ("not detected" if r.delay is None else str(r.delay))
+            after = "-" if np.isnan(r.rms_fault) else f"{r.rms_fault:.3f}"
+            lines.append(f"| {case} | {label} | " + " | ".join(f"{r.rms[n]:.3f}" for n in names)
+                         + f" | {after} | {delay} | {r.false_alarms} |")
+    return lines
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("spec", nargs="?", default=str(ROOT / "specs" / "reactor_identified.yaml"))
     ap.add_argument("--runs", type=int, default=200)
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--nominal", action="store_true", help="also each variant on the spec's own plant, gated")
+    ap.add_argument("--variants", help="comma-separated indices into VARIANTS (default: all)")
     a = ap.parse_args(argv)
+    chosen = [VARIANTS[int(i)] for i in a.variants.split(",")] if a.variants else list(VARIANTS)
     spec = load_spec(Path(a.spec))
     base = synthesize(spec)
     lines = [f"Detector variants of {spec.name} on {a.runs} drawn plants (campaign engine, seed {a.seed}; "
@@ -102,14 +132,19 @@ def main(argv: list[str] | None = None) -> int:
              f"| variant | nu, K | false-alarm runs, no fault | worst gated - off, no fault | step: within {PROMPT} / "
              "undetected | step: RMS after max | 1 K/h drift: delay 50% / 95% / max (undetected) | "
              "drift: worst gated - off, RMS after |", "|---|---|---|---|---|---|---|---|"]
-    for label, keys, corners, drawn in VARIANTS:
+    nominals = []
+    for label, keys, corners, drawn in chosen:
         t0 = time.perf_counter()
         dv = variant(base, keys, corners, drawn)
+        if a.nominal:
+            nominals.append((label, nominal(dv)))
         f, seconds = figures(dv, a.runs, a.seed)
         print(f"{label}: calibration and runs {time.perf_counter() - t0:.1f} s (runs {seconds:.1f} s)", file=sys.stderr)
         lines.append(f"| {label} | {f['nu']:.3g} | {f['false_alarm_runs']} | {f['worst_no_fault']:+.3f} | "
                      f"{f['step_within']} / {f['step_undetected']} | {f['step_after_max']:.3f} | "
                      f"{f['drift_delay']} ({f['drift_undetected']}) | {f['drift_worse']:+.3f} |")
+    if nominals:
+        lines += [""] + nominal_table(spec, nominals)
     print("\n".join(lines))
     return 0
 
