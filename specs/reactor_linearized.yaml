@@ -1,6 +1,6 @@
 # yaml-language-server: $schema=../mmdesign/spec.schema.json
 # mmdesign: written by `mmdesign linearize reactor_plant.yaml`; every section but partial_models and name is the source's.
-# mmdesign: Source sha256 8f3cd818ffc9093a; each model at its operating point (no offset dropped).
+# mmdesign: Source sha256 8488546bebcbda6d; each model at its operating point (no offset dropped).
 # The jacketed batch reactor from first principles, the plant of which the paper's section 6.2
 # identifies a multimodel (docs/identification.md). specs/reactor_plant.yaml is the source: its
 # `plant:` section is the nonlinear model, `identification:` says how `mmdesign identify` fits a
@@ -64,7 +64,8 @@ plant:
   output: theta_r           # the measured reactor temperature
   integrator: {method: cvodes, abstol: 1.0e-12, reltol: 1.0e-12}   # or {method: rk, steps: 4}
 identification:
-  orders: [2, 2, 1]         # per partial model, as the paper's
+  orders: [2, 2, 2]         # per partial model (the paper's third is first order: docs/identification.md)
+  offsets: true             # fit each model's operating point (u0 = its center, y0): the f-hat bias at a hold
   nrmse_max: 0.08           # refuse a model whose validation NRMSE is above
   fit_centers: false        # keep the centers and sigma below
   validation_fraction: 0.3  # the last 30 % of the record validates
@@ -96,7 +97,7 @@ activation:
   centers: [40.0, 125.0, 210.0]   # W
   sigma: 60.0                     # W
 fault: {F: 1.0}
-# Gated compensation (docs/method.md): the identified model's error (about 0.4 K at the hold) would
+# Gated compensation (docs/method.md): the identified model's error (about 0.3 K at the hold) would
 # otherwise be compensated as if it were a sensor fault. The detector's drift and threshold are
 # calibrated on fault-free runs against the plant: section above and 16 plants drawn from its
 # uncertainty, at 0.05 K noise; it arms on evidence: after each reference change, once the fault
