@@ -328,6 +328,9 @@ def test_check_design_and_simulate_run_on_a_mimo_spec(tmp_path, capsys):
     assert main(["simulate", str(spec), "--out", str(tmp_path / "run.csv")]) == 0
     header = (tmp_path / "run.csv").read_text().splitlines()[0].split(",")
     assert header[:4] == ["k", "y_ref_0", "y_ref_1", "y_meas_0"] and "f_hat_1" in header
+    # --design reuses it: the gains read back (and certified again) give the same run, digit for digit
+    assert main(["simulate", str(spec), "--design", str(tmp_path / "d"), "--out", str(tmp_path / "again.csv")]) == 0
+    assert (tmp_path / "again.csv").read_text() == (tmp_path / "run.csv").read_text()
 
 
 def test_the_python_api_designs_and_simulates_a_mimo_spec_and_refuses_the_rest(tmp_path):

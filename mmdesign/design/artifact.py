@@ -133,11 +133,10 @@ def load_design(path, spec) -> Design:
     from .certificate import certify
     from ..detector import DetectorDesign
     from .lq import design_bank
+    from .mimo import MimoDesign, design_bank_mimo
+    from ..model_mimo import build_mimo_multimodel
     from .uimo import ObserverGains
 
-    if not spec.is_siso:
-        raise UsageError("--design: reading a MIMO design.json back is not implemented yet (issue 19); "
-                         "run without --design")
     path = Path(path)
     file = path / "design.json" if path.is_dir() else path
     try:
@@ -150,25 +149,28 @@ def load_design(path, spec) -> Design:
     if recorded != spec.sha256:
         raise UsageError(f"--design: {file} was designed from a spec with SHA-256 {str(recorded)[:16]}..., not "
                          f"{spec.source} ({spec.sha256[:16]}...); run mmdesign design {spec.source} again")
+    siso = spec.is_siso  # a MIMO design (issue 19): its own bank, matrix gains, one detector per fault
     try:
-        mm = build_multimodel(spec)
-        bank = design_bank(mm)
+        mm = build_multimodel(spec) if siso else build_mimo_multimodel(spec)
+        bank = design_bank(mm) if siso else design_bank_mimo(mm)
         if any(not np.allclose(b.K, np.asarray(k, dtype=float), rtol=1e-9, atol=0.0) for b, k in zip(bank, rec["K"])):
             raise UsageError(f"--design: the LQ gains in {file} differ from this version's design of "
                              f"{spec.source}; run mmdesign design again")
         c = rec["certificate"]
-        g = ObserverGains(float(rec["alpha"]), np.asarray(rec["X"], dtype=float),
-                          np.asarray(rec["S"], dtype=float).ravel(), np.asarray(rec["W"], dtype=float).ravel(),
-                          np.asarray(rec["Kbar"], dtype=float).ravel(), np.asarray(rec["Ebar"], dtype=float).ravel(),
-                          str(rec["synthesis"]), float(c["solver_margin"]), str(c["solver"]))
+        gain = (lambda k: np.asarray(rec[k], dtype=float).ravel()) if siso else \
+            (lambda k: np.asarray(rec[k], dtype=float))
+        g = ObserverGains(float(rec["alpha"]), np.asarray(rec["X"], dtype=float), gain("S"), gain("W"), gain("Kbar"),
+                          gain("Ebar"), str(rec["synthesis"]), float(c["solver_margin"]), str(c["solver"]))
         det = rec.get("detector")
-        detector = None if det is None else DetectorDesign(**det)
+        detector = None if det is None else DetectorDesign(**det) if siso else \
+            tuple(DetectorDesign(**one) for one in det)
         alpha_req = rec.get("alpha_requested")
     except (KeyError, TypeError, ValueError) as exc:
         raise UsageError(f"--design: {file} lacks or garbles a field of design.json ({exc}); run mmdesign "
                          "design again") from None
-    d = Design(spec, mm, bank, g, certify(mm, g), None if alpha_req == "max" else alpha_req, detector,
-               f"read from {file}")
+    d = (Design if siso else MimoDesign)(spec=spec, mm=mm, bank=bank, observer=g, certificate=certify(mm, g),
+                                         alpha_requested=None if alpha_req == "max" else alpha_req,
+                                         detector=detector, synthesis_reason=f"read from {file}")
     if spec.compensation == "gated" and detector is None:
         raise UsageError(f"--design: {file} has no detector for compensation: gated; run mmdesign design again")
     return d
