@@ -88,9 +88,9 @@ observers: $(STAMP)
 	$(PY) bench/observers.py --out docs/observers.md
 
 ## bench-detection: the detector variants of docs/method.md ("Detection on the real plant") on 200
-## drawn plants, on the campaign engine (prints the table that docs/method.md records)
+## drawn plants, on the campaign engine, and on the spec's own plant (prints the tables that docs/method.md records)
 bench-detection: $(STAMP)
-	$(PY) bench/detection.py --runs 200 --seed 1
+	$(PY) bench/detection.py --runs 200 --seed 1 --nominal
 
 ## bench-campaign: only the Monte Carlo campaign's section of docs/benchmarks.md (bench/campaign_bench.py)
 bench-campaign: $(STAMP)
