@@ -31,6 +31,9 @@ __all__ = [
     "BASE_CFLAGS",
     "LINK_FLAGS",
     "QEMU_COMMAND",
+    "QEMU_ICOUNT",
+    "INSTRUCTIONS_PER_TICK",
+    "StepTicks",
     "EXIT_HARDFAULT",
     "EXIT_UNEXPECTED_EXCEPTION",
     "CrossCompileError",
@@ -44,6 +47,8 @@ __all__ = [
     "c_double",
     "render_pil_main",
     "parse_pil_output",
+    "parse_step_ticks",
+    "icount_probe",
 ]
 
 FIRMWARE_DIR: Path = Path(__file__).resolve().parent
@@ -73,6 +78,18 @@ QEMU_COMMAND: tuple[str, ...] = (
     "-semihosting-config", "enable=on,target=native",
 )
 """QEMU invocation (``-kernel <elf>`` is appended by :func:`run_qemu`)."""
+
+QEMU_ICOUNT: tuple[str, ...] = ("-icount", "shift=0")
+"""Instruction-counting mode: QEMU's virtual clock advances exactly 2^0 = 1 ns per executed guest
+instruction (TCG icount, precise mode), so a timer read from the guest measures instructions."""
+
+SYSTICK_HZ: float = 25e6
+"""The mps2-an386 processor clock (QEMU hw/arm/mps2.c, SYSCLK_FRQ), which drives SysTick with
+CLKSOURCE = 1."""
+
+INSTRUCTIONS_PER_TICK: float = 1e9 / SYSTICK_HZ
+"""Under :data:`QEMU_ICOUNT`: 40 instructions per SysTick tick (checked on a known loop by
+tests/test_firmware.py::test_icount_counts_a_known_loop)."""
 
 EXIT_HARDFAULT: int = 97
 """QEMU exit status when the program takes a HardFault."""
@@ -225,8 +242,9 @@ class QemuResult:
     """Wall-clock duration of the run."""
 
 
-def run_qemu_full(elf: Path, timeout_s: float = 60) -> QemuResult:
-    """Like :func:`run_qemu`, but also return QEMU's stderr and the run time.
+def run_qemu_full(elf: Path, timeout_s: float = 60, icount: bool = False) -> QemuResult:
+    """Like :func:`run_qemu`, but also return QEMU's stderr and the run time; ``icount``: run with
+    :data:`QEMU_ICOUNT` (one instruction per ns of virtual time: timers count instructions).
 
     Raises:
         FileNotFoundError: ``elf`` or ``qemu-system-arm`` does not exist.
@@ -237,7 +255,7 @@ def run_qemu_full(elf: Path, timeout_s: float = 60) -> QemuResult:
         raise FileNotFoundError(f"ELF file not found: {elf}")
     if shutil.which(QEMU_COMMAND[0]) is None:
         raise FileNotFoundError(f"{QEMU_COMMAND[0]} not found on PATH")
-    command = [*QEMU_COMMAND, "-kernel", str(elf)]
+    command = [*QEMU_COMMAND, *(QEMU_ICOUNT if icount else ()), "-kernel", str(elf)]
     start = time.perf_counter()
     try:
         proc = subprocess.run(
@@ -399,3 +417,68 @@ def parse_pil_output(stdout: str) -> list[tuple[int, float, float, int, float]]:
             raise ValueError(f"malformed PIL output line: {line!r}")
         rows.append((int(fields[0]), float(fields[1]), float(fields[2]), int(fields[3]), float(fields[4])))
     return rows
+
+
+@dataclass(frozen=True)
+class StepTicks:
+    """The harness's ``# step_ticks`` line: SysTick ticks spent inside ``<name>_step``."""
+
+    total: int
+    calls: int
+    largest: int
+
+    @property
+    def mean_instructions(self) -> float:
+        """Mean instructions per call, valid for a run under :data:`QEMU_ICOUNT`. One tick is
+        :data:`INSTRUCTIONS_PER_TICK` instructions, so a single window is known to +-40; the
+        quantisation error of the mean shrinks with the number of calls (the windows start at
+        every phase of the tick, the harness's printing in between varying in length)."""
+        return self.total * INSTRUCTIONS_PER_TICK / self.calls
+
+    @property
+    def largest_instructions(self) -> float:
+        """The longest single call, to one tick (+-40 instructions)."""
+        return self.largest * INSTRUCTIONS_PER_TICK
+
+
+def parse_step_ticks(stdout: str) -> StepTicks | None:
+    """The ``# step_ticks <sum> <calls> <max>`` line of a Cortex-M harness run, or None without one."""
+    for line in stdout.splitlines():
+        fields = line.split()
+        if fields[:2] == ["#", "step_ticks"]:
+            if len(fields) != 5:
+                raise ValueError(f"malformed step_ticks line: {line!r}")
+            total, calls, largest = (int(f) for f in fields[2:])
+            if calls < 1:
+                raise ValueError(f"step_ticks line without calls: {line!r}")
+            return StepTicks(total, calls, largest)
+    return None
+
+
+def icount_probe(folder: Path, iterations: Sequence[int], windows: int = 200) -> dict[int, StepTicks]:
+    """Build ``templates/icount_probe.c.j2`` (a loop of N iterations of 4 known instructions, timed
+    with the PIL harness's SysTick window ``windows`` times per N) and run it under
+    :data:`QEMU_ICOUNT`; N -> its figures. The check of the instruction-count method."""
+    from mmdesign.templating import environment  # local import: the toolchain helpers need no mmdesign
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    src = folder / "icount_probe.c"
+    src.write_text(environment().get_template("icount_probe.c.j2").render(
+        iterations=[int(n) for n in iterations], windows=int(windows), body=ICOUNT_PROBE_BODY))
+    elf = folder / "icount_probe.elf"
+    cross_compile([src], [], elf, ("-Wall", "-Wextra", "-Wpedantic", "-Wconversion", "-Werror"))
+    res = run_qemu_full(elf, timeout_s=60, icount=True)
+    if res.status != 0 or not res.stdout.rstrip().endswith("# done"):
+        raise RuntimeError(f"icount probe failed (status {res.status}):\n{res.stdout[-1000:]}{res.stderr[-1000:]}")
+    found = {}
+    for line in res.stdout.splitlines():
+        fields = line.split()
+        if fields[:2] == ["#", "loop"]:
+            n, total, calls, largest = (int(f) for f in fields[2:6])
+            found[n] = StepTicks(total, calls, largest)
+    return found
+
+
+ICOUNT_PROBE_BODY: int = 4
+"""Instructions per iteration of the probe's loop (adds, adds, subs, bne)."""

@@ -13,8 +13,10 @@ For each spec (default: ``specs/*.yaml`` as the Makefile's SPECS) and each preci
    ``free`` and, in float, for ``__aeabi_d*`` soft-double helpers;
 4. runs the PIL harness of every scenario under QEMU and compares it with the Python
    reference (:func:`mmdesign.verify.compare`, the tolerance of the precision);
-5. counts the host instructions per ``<name>_step`` with ``valgrind --tool=callgrind``
-   (first scenario, callees included);
+5. counts the Cortex-M4 instructions per ``<name>_step`` on the PIL runs (QEMU ``-icount
+   shift=0``: one instruction per ns of virtual time, read with SysTick around every call; mean
+   over every sample of every scenario, and the longest call to one 40-instruction tick), and the
+   host instructions with ``valgrind --tool=callgrind`` (first scenario, callees included);
 6. runs the host float verification (``mmdesign verify --precision float``).
 
 The figures are printed and written between the markers of ``docs/firmware.md``.
@@ -63,7 +65,9 @@ class Row:
     stack_all_static: bool = False
     stack_external: str = ""
     stack_measured: int = 0
-    instructions: float = 0.0
+    instructions: float = 0.0  # host x86-64, callgrind
+    m4_instructions: float = 0.0  # Cortex-M4 under QEMU -icount, mean per call
+    m4_largest: float = 0.0  # the longest call, to one tick (40 instructions)
     pil_worst: float = 0.0
     pil_worst_signal: str = ""
     pil_tolerance: float = 0.0
@@ -77,7 +81,8 @@ class Row:
 
 
 def default_specs() -> list[Path]:
-    return sorted(p for p in (ROOT / "specs").glob("*.yaml") if p.name != "reactor_plant.yaml")
+    """Every shipped spec (the Makefile's SPECS: each has its C under generated/)."""
+    return sorted((ROOT / "specs").glob("*.yaml"))
 
 
 def measure(d, precision: str, build: Path, refs: dict) -> Row:
@@ -110,10 +115,12 @@ def measure(d, precision: str, build: Path, refs: dict) -> Row:
             row.problems.append("soft-double helpers in the float build: " + ", ".join(row.soft_double))
     row.pil_ok = True
     worst = None
+    ticks = []
     for sc in d.spec.scenarios:
         traj = target.run_pil(target.pil_elf(d, sc, co), d, sc)
         rc = target.compare_to_reference(d, sc, traj, precision, refs[(name, sc.name)])
         row.pil_runs.append(rc)
+        ticks.append(traj.meta["step_ticks"])
         w = rc.worst()
         if worst is None or w.relative > worst[0]:
             worst = (w.relative, f"{w.signal}, {sc.name}")
@@ -126,6 +133,10 @@ def measure(d, precision: str, build: Path, refs: dict) -> Row:
                                 f"{rc.tolerance:.3g}, active mismatches {rc.active_mismatches}")
     if worst is not None:
         row.pil_worst, row.pil_worst_signal = worst
+    if ticks:
+        calls = sum(t.calls for t in ticks)
+        row.m4_instructions = sum(t.mean_instructions * t.calls for t in ticks) / calls
+        row.m4_largest = max(t.largest_instructions for t in ticks)
     if d.spec.scenarios:
         sc = d.spec.scenarios[0]
         exe = target.host_harness(d, sc, precision, folder / "host")
@@ -147,18 +158,24 @@ def markdown(rows: list[Row], float_checks: dict, designs: dict, stale: list[str
         "the caller owns `<name>_state_t` and `<name>_out_t` (their `sizeof` on the target is the",
         "\"state + out\" column). Stack: worst case of `<name>_step` from `-fstack-usage` and",
         "`-fcallgraph-info=su` (every entry static), and the high-water mark measured under QEMU",
-        "with newlib's libm (`firmware/stack_probe.c`). Instructions: mean `Ir` per `<name>_step`",
-        "call on the host (x86-64 gcc -O2, `valgrind --tool=callgrind`, callees included, first",
-        "scenario). PIL: the largest deviation from the Python reference over every scenario,",
+        "with newlib's libm (`firmware/stack_probe.c`). M4 instructions: per `<name>_step` call on",
+        "the emulated Cortex-M4F (QEMU `-icount shift=0`, one instruction per ns of virtual time, SysTick",
+        "on the 25 MHz processor clock read around every call of every PIL run: the mean, and the",
+        "longest call to one 40-instruction tick; the window holds the call, its argument moves and",
+        "return; the method is checked on a known loop, `tests/test_firmware.py`). Host: mean `Ir` per",
+        "call on x86-64 (gcc -O2, `valgrind --tool=callgrind`, callees included, first scenario).",
+        "PIL: the largest deviation from the Python reference over every scenario,",
         "relative to the signal's range (u, f_hat, y_true), and the tolerance it is held to.",
         "",
         "| spec | precision | flash (B) | RAM (B) | state + out (B) | stack static (B) | stack measured (B) "
-        "| instructions / step (host) | worst PIL deviation | tolerance | PIL |",
-        "|---|---|---:|---:|---:|---:|---:|---:|---|---:|---|",
+        "| M4 instructions / step (mean) | M4 longest step | instructions / step (host) | worst PIL deviation "
+        "| tolerance | PIL |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|---|",
     ]
     for r in rows:
         lines.append(f"| {r.spec} | {r.precision} | {r.flash} | {r.ram} | {r.state_out} | {r.stack_static} "
-                     f"| {r.stack_measured} | {r.instructions:.0f} | {r.pil_worst:.2e} ({r.pil_worst_signal}) "
+                     f"| {r.stack_measured} | {r.m4_instructions:.0f} | {r.m4_largest:.0f} | {r.instructions:.0f} "
+                     f"| {r.pil_worst:.2e} ({r.pil_worst_signal}) "
                      f"| {r.pil_tolerance:.3g} | {'pass' if r.pil_ok else 'FAIL'} |")
     lines += ["", "Static stack path and the library leaves it calls (not compiled with -fstack-usage):", ""]
     for r in rows:
@@ -183,14 +200,17 @@ def markdown(rows: list[Row], float_checks: dict, designs: dict, stale: list[str
 
 def figures_json(rows: list[Row], designs: dict) -> str:
     """docs/firmware.json: per spec, its SHA-256 and per precision flash, RAM, stack, instructions per step
-    (the design report shows them when the SHA-256 is the one it reports on)."""
+    (``instructions``: host x86-64; ``instructions_m4``: Cortex-M4 mean, ``instructions_m4_max``: the
+    longest call; the design report, the generated README and header show them when the SHA-256 is
+    the one they are generated from)."""
     out: dict = {}
     for r in rows:
         entry = out.setdefault(r.spec, {"spec_sha256": designs[r.spec].spec.sha256, "rows": []})
         entry["rows"].append({"precision": r.precision, "flash": r.flash, "ram": r.ram,
                               "stack": max(r.stack_static, r.stack_measured), "stack_static": r.stack_static,
                               "stack_measured": r.stack_measured, "state": r.state, "out": r.out,
-                              "instructions": round(r.instructions)})
+                              "instructions": round(r.instructions), "instructions_m4": round(r.m4_instructions),
+                              "instructions_m4_max": round(r.m4_largest)})
     return json.dumps(out, indent=2, sort_keys=True) + "\n"
 
 
@@ -237,10 +257,11 @@ def main(argv: list[str] | None = None) -> int:
     float_checks = {name: verify_design(d, precision="float") for name, d in designs.items()}
 
     print(f"{'spec':<10} {'prec':<6} {'flash':>6} {'RAM':>4} {'st+out':>6} {'stack':>6} {'meas.':>6} "
-          f"{'Ir/step':>8}  worst PIL deviation (tolerance)")
+          f"{'M4/step':>8} {'M4 max':>7} {'Ir/step':>8}  worst PIL deviation (tolerance)")
     for r in rows:
         print(f"{r.spec:<10} {r.precision:<6} {r.flash:>6} {r.ram:>4} {r.state_out:>6} {r.stack_static:>6} "
-              f"{r.stack_measured:>6} {r.instructions:>8.0f}  {r.pil_worst:.2e} {r.pil_worst_signal} "
+              f"{r.stack_measured:>6} {r.m4_instructions:>8.0f} {r.m4_largest:>7.0f} {r.instructions:>8.0f}  "
+              f"{r.pil_worst:.2e} {r.pil_worst_signal} "
               f"({r.pil_tolerance:.3g}) {'pass' if r.pil_ok else 'FAIL'}")
         print(f"{'':<18}stack {r.stack_path} ({'all static' if r.stack_all_static else 'NOT STATIC'}); "
               f"libm leaves: {r.stack_external}")

@@ -347,12 +347,16 @@ def reference_ftc(d: Design) -> str:
 
 
 def run_pil(elf: Path, d: Design, scenario: Scenario) -> Trajectory:
-    """Run a PIL ELF under QEMU; a non-zero exit status (fault, abort) is a FirmwareError."""
-    res = pil.run_qemu_full(elf, timeout_s=QEMU_TIMEOUT_S)
+    """Run a PIL ELF under QEMU in instruction-counting mode (``-icount shift=0``); a non-zero exit
+    status (fault, abort) is a FirmwareError. ``meta["step_ticks"]``: the harness's SysTick figures
+    (:class:`pil.StepTicks`, instructions inside ``<name>_step``)."""
+    res = pil.run_qemu_full(elf, timeout_s=QEMU_TIMEOUT_S, icount=True)
     if res.status != 0:
         raise FirmwareError(f"PIL run of {elf.name} ended with QEMU status {res.status}:\n{res.stdout[-2000:]}"
                             f"{res.stderr[-1000:]}")
-    return trajectory_from_output(res.stdout, d, scenario, reference_ftc(d), "pil")
+    traj = trajectory_from_output(res.stdout, d, scenario, reference_ftc(d), "pil")
+    traj.meta["step_ticks"] = pil.parse_step_ticks(res.stdout)
+    return traj
 
 
 def compare_to_reference(d: Design, scenario: Scenario, got: Trajectory, precision: str,

@@ -15,6 +15,7 @@ from .codes import COMPENSATION, STATUS, UNIT_ROUNDOFF
 from .version import __version__
 from .design import Design
 from .design.lq import law_offset
+from .detector import REFERENCE_RESOLUTION
 from .figures import firmware_figures, sampling_seconds, type_sizes
 from .reference import equilibrium_gain, equilibrium_offset, recovery_samples
 from .spec import Units, require_siso
@@ -123,7 +124,7 @@ def context(d: Design, precision: str | None = None, firmware: Path | None = Non
         "detector": None if d.detector is None else {
             "lam": d.detector.forgetting, "nu": d.detector.nu, "h": d.detector.h,
             "settle": int(d.detector.settle), "rearm": int(d.detector.rearm),
-            "ref_tol": d.detector.reference_tolerance,
+            "ref_tol": d.detector.reference_tolerance, "ref_res": REFERENCE_RESOLUTION,
             "evidence": d.detector.arming == "evidence", "arm_bound": d.detector.arm_bound,
             "arm_lam": d.detector.arm_forgetting},
         "T_text": f"{mm.T:g}", "alpha_text": f"{g.alpha:.6g}", "u_initial_text": f"{ctrl.u_initial:g}",

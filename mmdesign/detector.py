@@ -37,6 +37,10 @@ STATE_SIZE = 13  # b, b_s, b_f, g+, g-, engaged, re-arm count, settled samples s
 PARAMETERS = ("forgetting", "nu", "h", "settle", "rearm", "reference_tolerance", "arm_bound",
               "arm_forgetting")  # the order of :func:`replay`'s parameters
 ARMINGS = ("fixed", "evidence")
+REFERENCE_RESOLUTION = 2.0 ** -20
+"""A reference change must also exceed this fraction of |y_c| (8 float ulps): a step below the float
+resolution of the reference (the 1e-17 rounding step at the end of a double ramp) is no change, in
+double and float alike, so both builds arm on the same sample (docs/firmware.md, "Error analysis")."""
 
 
 @dataclass(frozen=True)
@@ -78,11 +82,11 @@ def detector_block(q: ca.SX, r: ca.SX, y: ca.SX, yc: ca.SX, p: tuple[Value, ...]
     :data:`PARAMETERS`, constants in the controller step and symbols in the calibration's replay.
     ``evidence`` selects the arming: on evidence (the residual's and the measurement's settling),
     else after a fixed count. A reference change is |y_c(k) - y_c(k-1)| > ref_tol (no exact
-    comparison of floats: with ref_tol = 0 it is any change, and a dithered reference needs ref_tol
-    above its dither)."""
+    comparison of floats: with ref_tol = 0 it is any change above :data:`REFERENCE_RESOLUTION` |y_c|,
+    and a dithered reference needs ref_tol above its dither)."""
     lam, nu, h, settle, rearm, ref_tol, arm_bound, lam_m = p
     b, bs, bf, gp, gm, eng, cnt, since, y_prev, held, s_r, s_y, m_y = (q[i] for i in range(STATE_SIZE))
-    changed = ca.fabs(yc - y_prev) > ref_tol
+    changed = ca.fabs(yc - y_prev) > ref_tol + REFERENCE_RESOLUTION * ca.fmax(ca.fabs(yc), ca.fabs(y_prev))
     if evidence:
         # settling of the measurement: the lag of a follower s_y (forgetting lambda_m) is about
         # slope / lambda_m; m_y smooths it (lambda_m again). Settled when |m_y| <= arm_bound. The

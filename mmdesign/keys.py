@@ -399,8 +399,9 @@ DETECTOR = (
     Key("reference_tolerance", "number >= 0, output units", "a change of the reference by more than this from one "
         "sample to the next is a reference change (restarts `settle`); set it above the dither or quantisation of a "
         "reference, or a dithered reference inhibits detection forever. The C compares \\|y_c(k) - y_c(k-1)\\| "
-        "with it (no exact float comparison). `specs/reactor_identified.yaml` uses 0.01 K", _num(minimum=0),
-        default=0, default_doc="`0` (any change)"),
+        "with it plus 2^-20 max(\\|y_c(k)\\|, \\|y_c(k-1)\\|) (no exact float comparison: a change below the float "
+        "resolution of the reference is no change, in double and float alike). `specs/reactor_identified.yaml` uses "
+        "0.01 K", _num(minimum=0), default=0, default_doc="`0` (any change above 2^-20 \\|y_c\\|)"),
 )
 
 _SHAPE_CONDITIONS = tuple(

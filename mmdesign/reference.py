@@ -157,10 +157,16 @@ def reset_state(d: Design, y_meas: float, u_applied: float) -> np.ndarray:
     (0 where A_i has an eigenvalue 1; a_i = 0 but for a model at an operating point); f-hat =
     (y - sum_i mu_i(u) (C_i x_i + c0_i)) / F; the controller of the largest activation applied, the
     integrators set so that the laws give u (``transfer: none``: the applied law's); criteria
-    (1 - mu(u) for the activation rules), detector and guard cleared, the detector's baseline at f-hat."""
+    (1 - mu(u) for the activation rules), detector and guard cleared, the detector's baseline at f-hat.
+    u is taken within [u_min, u_max]; a y that is not a valid reading or a u that is not finite leaves the
+    state invalid (STATE_INVALID latched, as the C: u then u_min)."""
     mm, models = d.mm, d.spec.partial_models
+    ctrl = d.spec.controller
     lay = layout(d)
     s = initial_state(d)
+    valid = bool(abs(y_meas) <= ctrl.input_limit and np.isfinite(u_applied))
+    u_applied = float(np.clip(u_applied, ctrl.u_min, ctrl.u_max)) if np.isfinite(u_applied) else \
+        (ctrl.u_max if u_applied > 0 else ctrl.u_min) if np.isinf(u_applied) else ctrl.u_min
     mu = np.array(activation_function(mm)(u_applied), dtype=float).ravel()
     x = np.concatenate([equilibrium_gain(m) * u_applied + (equilibrium_offset(m) if m.affine else 0.0)
                         for m in models])
@@ -180,6 +186,8 @@ def reset_state(d: Design, y_meas: float, u_applied: float) -> np.ndarray:
     s[det:det + 3] = f0  # b, b_s, b_f
     s[det + 8] = y_meas  # the previous reference: unknown, taken as y
     s[lay.guard + 4] = y_meas  # the last valid reference, likewise
+    if not valid:
+        s[lay.guard + 2] = 1.0  # STATE_INVALID until a valid reset
     return s
 
 
@@ -241,8 +249,8 @@ def _controller(d: Design, manual: bool) -> ca.Function:
     g = s[lay.guard:lay.guard + GUARD_SIZE]
     y_ok = ca.fabs(y_in) <= ctrl.input_limit  # false for NaN
     if manual:
-        second_ok = ca.fabs(second) < ca.inf  # u_applied finite
-        u_applied = ca.if_else(second_ok, second, u_prev)
+        second_ok = ca.fabs(second) < ca.inf  # u_applied finite, taken within the declared input range
+        u_applied = ca.if_else(second_ok, ca.fmin(ca.fmax(second, ctrl.u_min), ctrl.u_max), u_prev)
         yc = g[4]  # the detector sees the last valid reference
     else:
         second_ok = ca.fabs(second) <= ctrl.input_limit
@@ -325,15 +333,23 @@ def _controller(d: Design, manual: bool) -> ca.Function:
               + ca.logic_not(ca.logic_and(y_ok, second_ok)) * STATUS_INPUT_INVALID
               + ca.logic_or(ca.logic_not(y_ok), recover > 0.0) * STATUS_ESTIMATE_INVALID)
 
-    # a state that is not finite (or was not, since the last _reset): u_safe, STATE_INVALID, latched
-    state_ok = g[2] < 0.5
+    # a state that is not finite (or was not, since the last _reset): u_safe, STATE_INVALID, latched; a
+    # sample whose estimates overflowed (a finite but huge corrupted value) is STATE_INVALID at once.
+    # No estimate of a corrupted state is output (0); the last applied controller's index, if in range.
+    start_ok = g[2] < 0.5
     for i in range(lay.size):
-        state_ok = ca.logic_and(state_ok, ca.fabs(s[i]) < ca.inf)
-    s_bad = ca.vertcat(s[:lay.guard + 2], 1.0, s[lay.guard + 3:])
+        start_ok = ca.logic_and(start_ok, ca.fabs(s[i]) < ca.inf)
+    end_ok = ca.SX(1)  # the estimates output: x-hat (f-hat with it), u_i, J
+    for v in [xhat[i] for i in range(mm.N1)] + list(u_law) + [J_next[i] for i in range(Nm)]:
+        end_ok = ca.logic_and(end_ok, ca.fabs(v) < ca.inf)
+    flagged = lambda v: ca.vertcat(v[:lay.guard + 2], 1.0, v[lay.guard + 3:])  # noqa: E731
+    state_ok = ca.logic_and(start_ok, end_ok)
     ok = lambda a, b: ca.if_else(state_ok, a, b)  # noqa: E731
-    outs = [ok(s_next, s_bad), ok(u, ctrl.safe_input), ok(f_hat, s[lay.f_hat]), ok(sel.active, s[lay.active]),
-            ok(status, STATUS_STATE_INVALID), ok(xhat, z), ok(ca.vertcat(*u_law), ca.SX.zeros(Nm)),
-            ok(J_next, J_prev), ok(detected, s[lay.det + 5])]
+    a_prev = s[lay.active]
+    a_out = ca.if_else(ca.logic_and(a_prev >= 0, a_prev < Nm), a_prev, 0.0)
+    outs = [ca.if_else(start_ok, ca.if_else(end_ok, s_next, flagged(s_next)), flagged(s)), ok(u, ctrl.safe_input),
+            ok(f_hat, 0.0), ok(sel.active, a_out), ok(status, STATUS_STATE_INVALID), ok(xhat, ca.SX.zeros(mm.N1)),
+            ok(ca.vertcat(*u_law), ca.SX.zeros(Nm)), ok(J_next, ca.SX.zeros(Nm)), ok(detected, s[lay.det + 5])]
     name = "controller_track" if manual else "controller_step"
     return ca.Function(name, [s, y_in, second, ftc], outs,
                        ["s", "y_meas", "u_applied" if manual else "y_ref", "ftc"],

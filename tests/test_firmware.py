@@ -265,6 +265,58 @@ def test_pil_matches_python_reference(designs, references, pil_runs, combo):
     print(f"PIL {name} {precision} (tolerance {tol:.3g}): " + "; ".join(lines))
 
 
+def test_icount_counts_a_known_loop(tmp_path):
+    """The M4 instruction-count method (QEMU -icount shift=0, SysTick on the 25 MHz processor clock,
+    the PIL harness's window): N iterations of a 4-instruction loop give 4 N plus the window's fixed
+    part (the first read, the call and return: 6 at -O2), to a tenth of a 40-instruction tick on the
+    mean of 200 windows; the slope is 4 per iteration."""
+    require_tool("arm-none-eabi-gcc", "qemu-system-arm")
+    iterations = (1, 10, 37, 100, 1000, 5000)
+    got = target.pil.icount_probe(tmp_path, iterations, windows=200)
+    assert sorted(got) == sorted(iterations)
+    body = target.pil.ICOUNT_PROBE_BODY
+    assert target.pil.INSTRUCTIONS_PER_TICK == 40.0
+    for n, ticks in got.items():
+        assert ticks.calls == 200
+        fixed = ticks.mean_instructions - body * n
+        assert 6 - 4 <= fixed <= 6 + 4, f"N={n}: mean {ticks.mean_instructions} against {body} N + 6"
+        # one window is known to a tick: the longest is the true count rounded up, at most one tick more
+        assert body * n + 6 <= ticks.largest_instructions + 40 and ticks.largest_instructions <= body * n + 6 + 40
+    slope = (got[5000].mean_instructions - got[100].mean_instructions) / (5000 - 100)
+    assert abs(slope - body) < 0.01, slope
+
+
+def test_icount_probe_can_fail(tmp_path):
+    """Without -icount the virtual clock follows the host: two runs of the same image do not both
+    give 4 N + 6 to a tick (the count is host time, not instructions)."""
+    require_tool("arm-none-eabi-gcc", "qemu-system-arm")
+    target.pil.icount_probe(tmp_path, (5000,), windows=20)  # builds the ELF
+    means = []
+    for _ in range(2):
+        res = target.pil.run_qemu_full(tmp_path / "icount_probe.elf", timeout_s=60, icount=False)
+        fields = next(line.split() for line in res.stdout.splitlines() if line.startswith("# loop"))
+        means.append(int(fields[3]) * target.pil.INSTRUCTIONS_PER_TICK / int(fields[4]))
+    assert means[0] != means[1] or abs(means[0] - (4 * 5000 + 6)) > 40, means
+
+
+@pytest.mark.parametrize("combo", COMBOS, ids=_ids)
+def test_pil_runs_count_m4_instructions(designs, pil_runs, combo):
+    """Every PIL run under -icount reports the SysTick ticks of its <name>_step calls: one window per
+    sample, the mean in the range the known loop calibrates, float far cheaper than double (soft double)."""
+    name, precision = combo
+    means = []
+    for sc in designs[name].spec.scenarios:
+        ticks = _value(pil_runs[(name, precision, sc.name)]).meta["step_ticks"]
+        assert ticks is not None and ticks.calls == sc.steps
+        assert 0 < ticks.mean_instructions <= ticks.largest_instructions + 40
+        means.append(ticks.mean_instructions)
+    print(f"M4 instructions per step {name} {precision}: " + ", ".join(f"{m:.0f}" for m in means))
+    if precision == "double":
+        floats = [_value(pil_runs[(name, "float", sc.name)]).meta["step_ticks"].mean_instructions
+                  for sc in designs[name].spec.scenarios]
+        assert min(means) > 4 * max(floats)
+
+
 def test_pil_junit_has_one_case_per_scenario_mode_and_precision(designs, references, pil_runs, tmp_path):
     """`make firmware` --junit: what firmware/report.py writes from the PIL comparisons."""
     import xml.etree.ElementTree as ET

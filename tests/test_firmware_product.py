@@ -168,11 +168,11 @@ def test_a_bad_prefix_is_one_line_and_exit_2(tmp_path):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("precision", ["double", "float"])
-@pytest.mark.parametrize("name", SHIPPED)
-def test_stated_sizes_are_the_compilers_sizeof(designs, name, precision):
+@pytest.mark.parametrize("name", SHIPPED + ("reactor_identified",))  # its evidence-arming detector has 3 more reals
+def test_stated_sizes_are_the_compilers_sizeof(design_of, name, precision):
     """type_sizes (what the README and the header state) against sizeof of the host build (the ABI
     probe); there is no padding, so the Cortex-M4F has the same sizes (firmware.json records them)."""
-    d = designs[name]
+    d = design_of(name)
     lib = compiled_controller(d, precision).lib
     abi = lib.dll.mmd_abi
     sizes = type_sizes(d, precision)
@@ -197,16 +197,26 @@ def test_readme_and_header_state_units_seconds_timing_and_the_sensor_loss_proced
 def test_firmware_figures_are_quoted_when_measured_on_this_spec_and_said_absent_otherwise(designs, tmp_path):
     d = designs["reactor"]
     rows = [{"precision": "double", "flash": 4100, "ram": 0, "stack": 330, "stack_static": 240, "stack_measured": 330,
-             "state": 272, "out": 128, "instructions": 600},
+             "state": 272, "out": 128, "instructions": 600, "instructions_m4": 15100, "instructions_m4_max": 15360},
             {"precision": "float", "flash": 2300, "ram": 0, "stack": 130, "stack_static": 110, "stack_measured": 130,
-             "state": 156, "out": 68, "instructions": 520}]
+             "state": 156, "out": 68, "instructions": 520, "instructions_m4": 641, "instructions_m4_max": 720}]
     fw = tmp_path / "firmware.json"
     fw.write_text(json.dumps({"reactor": {"spec_sha256": d.spec.sha256, "rows": rows}}))
     files = render(d, firmware=fw)
-    assert "| double | 4100 | 330 | 400 | 600 |" in files["README.md"]
-    assert "| float | 2300 | 130 | 224 | 520 |" in files["README.md"]
-    assert "flash 4100 B, stack of reactor_step()\n * 330 B, 600 instructions" in files["reactor.h"]
-    assert render(d, "float", firmware=fw)["reactor.h"].count("stack of reactor_step()\n * 130 B") == 1
+    assert "| double | 4100 | 330 | 400 | 15100 | 15360 | 600 |" in files["README.md"]
+    assert "| float | 2300 | 130 | 224 | 641 | 720 | 520 |" in files["README.md"]
+    assert ("flash 4100 B, stack of reactor_step()\n * 330 B; 15100 instructions per step on the Cortex-M4 "
+            "(mean over the PIL runs under\n * QEMU -icount, the longest step 15360), 600 on the host (x86-64).") \
+        in files["reactor.h"]
+    assert "not measured" not in files["reactor.h"] and "not measured" not in files["README.md"]
+    float_h = render(d, "float", firmware=fw)["reactor.h"]
+    assert float_h.count("stack of reactor_step()\n * 130 B; 641 instructions per step on the Cortex-M4") == 1
+    # figures of a run before the M4 count existed: the M4 count is said to be absent, the rest quoted
+    old = [{k: v for k, v in r.items() if not k.startswith("instructions_m4")} for r in rows]
+    fw.write_text(json.dumps({"reactor": {"spec_sha256": d.spec.sha256, "rows": old}}))
+    files = render(d, firmware=fw)
+    assert "| double | 4100 | 330 | 400 | not measured | not measured | 600 |" in files["README.md"]
+    assert "600 instructions per step on the host (x86-64; the M4 count is not measured)" in files["reactor.h"]
     fw.write_text(json.dumps({"reactor": {"spec_sha256": "0" * 64, "rows": rows}}))  # another spec's figures
     for text in render(d, firmware=fw).values():
         assert "4100" not in text

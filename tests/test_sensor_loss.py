@@ -10,8 +10,8 @@ import pytest
 from mmdesign.build import compiled_controller
 from mmdesign.codes import (STATUS_ESTIMATE_INVALID, STATUS_INPUT_INVALID, STATUS_SATURATED, STATUS_SENSOR_LOST,
                             STATUS_STATE_INVALID)
-from mmdesign.reference import (MultimodelPlant, controller_step, initial_state, mode_code, reset_state, simulate,
-                                simulate_with)
+from mmdesign.reference import (MultimodelPlant, controller_step, initial_state, layout, mode_code, reset_state,
+                                simulate, simulate_with)
 
 
 def _gap(steps, start, length):
@@ -189,3 +189,76 @@ def test_an_invalid_sample_keeps_the_laws_and_the_saturated_bit_in_c_and_python(
     assert lib.out.status == int(out[4]) and float(out[1]) == lib.out.u == d.spec.controller.u_max
     u_i = np.array(out[6]).ravel()
     assert np.all(u_i > d.spec.controller.u_max) and np.allclose(list(lib.out.u_i), u_i, rtol=1e-12)
+
+
+@pytest.mark.parametrize("name", ["reactor", "numerical"])
+def test_state_invalid_outputs_no_estimate_and_the_reset_out_of_it_is_bumpless_in_c_and_python(design_of, name):
+    """STATE_INVALID (a NaN in z[0] after 300 samples, ten samples at u_safe): f-hat, x-hat, u_i and J are
+    output as 0 in C and Python alike, the integrators e_i are left as found; _reset(y, u_safe) with the
+    plant at u_safe rebuilds them, so the first step after it is u_safe plus the one sample of integral
+    action the reset documents, -k_e T (y_c - y~) of the applied law (clipped to the limits), to 1% of the
+    range (bumpless: no jump from the lost integrators), C == Python within 1e-9 on every sample, the
+    state finite after the reset."""
+    d = design_of(name)
+    lib = compiled_controller(d).lib
+    ctrl, sc = d.spec.controller, d.spec.scenarios[0]
+    span, u_safe = ctrl.u_max - ctrl.u_min, ctrl.safe_input
+    y_ref = sc.reference_signal()
+    plant = MultimodelPlant(d)
+    out_f, upd_f = plant.output(), plant.update()
+    step = controller_step(d)
+    x, u = plant.initial_state(sc), ctrl.u_initial
+    s = initial_state(d)
+    lib.init(lib.state)
+    lib.set_comp(lib.state, mode_code(True))
+    k_bad, k_reset = 300, 310
+    for k in range(k_reset + 5):
+        y = float(out_f(x, u))
+        if k == k_bad:
+            s[0] = np.nan
+            ctypes.cast(lib.state, ctypes.POINTER(lib.real))[0] = float("nan")  # z[0] is the first field
+        if k == k_reset:
+            s = reset_state(d, y, u)
+            lib.reset_fn(lib.state, y, u)
+            assert np.all(np.isfinite(s))
+            assert u == u_safe  # the plant is at u_safe
+        out = step(s, y, y_ref[k], mode_code(True))
+        s = np.array(out[0]).ravel()
+        lib.step_fn(lib.state, y, y_ref[k], ctypes.byref(lib.out))
+        assert abs(float(out[1]) - lib.out.u) <= 1e-9 * span and int(out[4]) == lib.out.status
+        if k_bad <= k < k_reset:
+            assert lib.out.status == STATUS_STATE_INVALID and lib.out.u == u_safe
+            assert lib.out.f_hat == 0.0 and not any(lib.out.xhat) and not any(lib.out.u_i) and not any(lib.out.J)
+            assert float(out[2]) == 0.0 and not np.any(np.array(out[5])) and not np.any(np.array(out[6]))
+        if k == k_reset:
+            y_tilde = y - d.mm.F * lib.out.f_hat  # compensation always
+            step_i = -d.bank[lib.out.active].k_e * d.mm.T * (y_ref[k] - y_tilde)
+            expected = min(max(u_safe + step_i, ctrl.u_min), ctrl.u_max)
+            bump = abs(lib.out.u - expected) / span
+            print(f"{name}: first step after the reset out of STATE_INVALID: u {lib.out.u:.6g}, u_safe {u_safe:.6g} "
+                  f"+ one sample of integral action {step_i:.6g}: {100 * bump:.4f} % of the range off")
+            assert bump <= 0.01 and not lib.out.status & STATUS_STATE_INVALID
+        u = float(lib.out.u)
+        x = np.array(upd_f(x, u)).ravel()
+
+
+def test_a_reset_at_an_invalid_reading_keeps_state_invalid_in_c_and_python(designs, libs):
+    """_reset(NaN, u) or _reset(y, inf): STATE_INVALID and u_safe on the next step in C and Python; a valid
+    _reset then clears it. An operator's u beyond the limits is taken at the nearest limit."""
+    d, lib = designs["reactor"], libs["reactor"].lib
+    ctrl = d.spec.controller
+    lib.init(lib.state)
+    assert lib.set_comp(lib.state, 1) == 0  # _py_steps's mode
+    for y, u in ((float("nan"), 50.0), (6.0, float("inf")), (2e9, 50.0)):
+        s, out = _py_steps(d, reset_state(d, y, u), [(6.0, 35.0)])
+        lib.reset_fn(lib.state, y, u)
+        lib.step_fn(lib.state, 6.0, 35.0, ctypes.byref(lib.out))
+        assert int(out[4]) == lib.out.status == STATUS_STATE_INVALID
+        assert float(out[1]) == lib.out.u == ctrl.safe_input
+    s0 = reset_state(d, 6.0, 1e12)  # beyond u_max: at u_max
+    assert s0[layout(d).u_prev] == ctrl.u_max and np.all(np.isfinite(s0))
+    s, out = _py_steps(d, s0, [(6.0, 35.0)])
+    lib.reset_fn(lib.state, 6.0, 1e12)
+    lib.step_fn(lib.state, 6.0, 35.0, ctypes.byref(lib.out))
+    assert not lib.out.status & STATUS_STATE_INVALID and int(out[4]) == lib.out.status
+    assert abs(float(out[1]) - lib.out.u) <= 1e-9 * (ctrl.u_max - ctrl.u_min)
