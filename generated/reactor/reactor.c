@@ -183,31 +183,53 @@ static void reactor_laws(const reactor_real_t xhat[6], const reactor_real_t e[3]
     u_i[2] = -((REACTOR_KX2[0] * xhat[4])) - (REACTOR_KE[2] * e[2]);
 }
 
+/* 1 if the count reals at v are finite (|v| <= the largest finite double; false for NaN). */
+static int32_t reactor_reals_finite(const reactor_real_t *v, uint32_t count)
+{
+    int32_t ok = 1;
+    uint32_t i;
+
+    for (i = 0u; i < count; ++i) {
+        if (!(fabs(v[i]) <= REACTOR_REAL_MAX)) {
+            ok = 0;
+        }
+    }
+    return ok;
+}
+
 /* 1 if every real of the state is finite (|v| <= the largest finite double; false for NaN). */
 static int32_t reactor_state_finite(const reactor_state_t *s)
 {
     const reactor_real_t scalars[11] = { s->e, s->u_prev, s->f_hat_prev, s->det_b, s->det_bs, s->det_bf,
                                             s->det_gp, s->det_gm, s->det_y_ref, s->det_held, s->ref_prev };
-    int32_t ok = 1;
+
+    return ((reactor_reals_finite(s->z, REACTOR_NX) != 0) && (reactor_reals_finite(s->e_i, REACTOR_NM) != 0)
+            && (reactor_reals_finite(s->S, REACTOR_NM) != 0) && (reactor_reals_finite(s->J, REACTOR_NM) != 0)
+            && (reactor_reals_finite(s->mu_prev, REACTOR_NM) != 0)
+            && (reactor_reals_finite(scalars, 11u) != 0)) ? 1 : 0;
+}
+
+/* The output of a corrupted state (STATE_INVALID, latched until _reset()): u_safe; no estimate of
+ * it reaches the caller (f-hat, x-hat, u_i and J are 0). The state is left as found (e_i included):
+ * _reset() rebuilds all of it from y and u. */
+static void reactor_invalid(reactor_state_t *s, reactor_out_t *out)
+{
     uint32_t i;
 
+    s->state_invalid = 1;
+    out->u = REACTOR_U_SAFE;
+    out->f_hat = REACTOR_ZERO;
+    out->active = ((s->active_prev >= 0) && (s->active_prev < (int32_t)REACTOR_NM)) ? s->active_prev : 0;
+    out->status = REACTOR_STATUS_STATE_INVALID;
+    out->detected = s->detected;
     for (i = 0u; i < REACTOR_NX; ++i) {
-        if (!(fabs(s->z[i]) <= REACTOR_REAL_MAX)) {
-            ok = 0;
-        }
+        out->xhat[i] = REACTOR_ZERO;
     }
     for (i = 0u; i < REACTOR_NM; ++i) {
-        if (!(fabs(s->S[i]) <= REACTOR_REAL_MAX) || !(fabs(s->J[i]) <= REACTOR_REAL_MAX)
-            || !(fabs(s->mu_prev[i]) <= REACTOR_REAL_MAX) || !(fabs(s->e_i[i]) <= REACTOR_REAL_MAX)) {
-            ok = 0;
-        }
+        out->u_i[i] = REACTOR_ZERO;
+        out->J[i] = REACTOR_ZERO;
     }
-    for (i = 0u; i < 11u; ++i) {
-        if (!(fabs(scalars[i]) <= REACTOR_REAL_MAX)) {
-            ok = 0;
-        }
-    }
-    return ok;
+    out->reserved = 0;
 }
 
 /* ---------------------------------------------------------------- API */
@@ -273,17 +295,21 @@ void reactor_reset(reactor_state_t *s, reactor_real_t y_meas, reactor_real_t u_a
     int32_t compensation = s->compensation;
     int32_t a = 0;
     uint32_t i;
+    /* u_applied within the declared input range [u_min, u_max]; a NaN or infinite one, or a y_meas
+     * that is not a valid reading, leaves the state invalid (STATE_INVALID until a valid _reset()) */
+    const int32_t valid = ((fabs(y_meas) <= REACTOR_INPUT_LIMIT) && (fabs(u_applied) <= REACTOR_REAL_MAX)) ? 1 : 0;
+    const reactor_real_t u0 = fmin(fmax(u_applied, REACTOR_U_MIN), REACTOR_U_MAX);
 
     reactor_start(s);
     s->compensation = compensation;
-    s->z[0] = REACTOR_XEQ0[0] * u_applied;
-    s->z[1] = REACTOR_XEQ0[1] * u_applied;
-    s->z[2] = REACTOR_XEQ1[0] * u_applied;
-    s->z[3] = REACTOR_XEQ1[1] * u_applied;
-    s->z[4] = REACTOR_XEQ2[0] * u_applied;
+    s->z[0] = REACTOR_XEQ0[0] * u0;
+    s->z[1] = REACTOR_XEQ0[1] * u0;
+    s->z[2] = REACTOR_XEQ1[0] * u0;
+    s->z[3] = REACTOR_XEQ1[1] * u0;
+    s->z[4] = REACTOR_XEQ2[0] * u0;
     s->z[5] = REACTOR_ZERO;
-    reactor_activations(u_applied, s->mu_prev);
-    reactor_blocks(s->z, u_applied, w, c, cw);
+    reactor_activations(u0, s->mu_prev);
+    reactor_blocks(s->z, u0, w, c, cw);
     for (i = 0u; i < REACTOR_NM; ++i) {
         y_model = y_model + (s->mu_prev[i] * c[i]);
         s->J[i] = REACTOR_ONE - s->mu_prev[i];
@@ -299,10 +325,10 @@ void reactor_reset(reactor_state_t *s, reactor_real_t y_meas, reactor_real_t u_a
     }
     reactor_laws(s->z, s->e_i, u_i);  /* e_i = 0 after _start(): u_i = -k_xi x_i */
     for (i = 0u; i < REACTOR_NM; ++i) {
-        s->e_i[i] = -(u_applied - u_i[i]) / REACTOR_KE[i];
+        s->e_i[i] = -(u0 - u_i[i]) / REACTOR_KE[i];
     }
     s->e = s->e_i[a];
-    s->u_prev = u_applied;
+    s->u_prev = u0;
     s->f_hat_prev = f0;
     s->active_prev = a;
     s->det_b = f0;
@@ -310,6 +336,9 @@ void reactor_reset(reactor_state_t *s, reactor_real_t y_meas, reactor_real_t u_a
     s->det_bf = f0;
     s->det_y_ref = y_meas;
     s->ref_prev = y_meas;
+    if (valid == 0) {
+        s->state_invalid = 1;
+    }
 }
 
 /* Compensation mode from the next sample on (see reactor.h): 0, or -1 and the mode unchanged for
@@ -362,21 +391,10 @@ static void reactor_sample(reactor_state_t *s, reactor_real_t y_meas, reactor_re
     uint32_t i;
 
     /* 0. Guard (docs/firmware.md, "Sensor loss and state integrity"). A state that is not finite
-     * (corrupted memory), now or since the last _reset(): u_safe and STATE_INVALID, latched. */
+     * (corrupted memory), now or since the last _reset(): u_safe and STATE_INVALID, latched (and
+     * at the end of the sample, if this sample's arithmetic overflowed). */
     if ((s->state_invalid != 0) || (reactor_state_finite(s) == 0)) {
-        s->state_invalid = 1;
-        out->u = REACTOR_U_SAFE;
-        out->f_hat = s->f_hat_prev;
-        out->active = s->active_prev;
-        out->status = REACTOR_STATUS_STATE_INVALID;
-        out->detected = s->detected;
-        for (i = 0u; i < REACTOR_NX; ++i) {
-            xhat[i] = s->z[i];
-        }
-        for (i = 0u; i < REACTOR_NM; ++i) {
-            out->u_i[i] = REACTOR_ZERO;
-            out->J[i] = s->J[i];
-        }
+        reactor_invalid(s, out);
         return;
     }
     /* An invalid reading (NaN, infinite, or beyond the input limit, where the observer could
@@ -393,7 +411,7 @@ static void reactor_sample(reactor_state_t *s, reactor_real_t y_meas, reactor_re
     yc = s->ref_prev;
     if (manual != 0) {
         if (fabs(second) <= REACTOR_REAL_MAX) {
-            u_man = second;
+            u_man = fmin(fmax(second, REACTOR_U_MIN), REACTOR_U_MAX);  /* the declared input range */
             second_ok = 1;
         }
     } else if (fabs(second) <= REACTOR_INPUT_LIMIT) {
@@ -589,6 +607,13 @@ static void reactor_sample(reactor_state_t *s, reactor_real_t y_meas, reactor_re
     }
     out->detected = s->detected;
     out->reserved = 0;
+    /* 9. Estimates that overflowed in this sample (finite but huge values, e.g. a corrupted z): u_safe
+     * and STATE_INVALID now, not one sample later, and no infinite estimate output. (A state that
+     * overflowed behind finite outputs is caught by the next sample's guard.) */
+    if ((reactor_reals_finite(xhat, REACTOR_NX) == 0) || (reactor_reals_finite(out->u_i, REACTOR_NM) == 0)
+        || (reactor_reals_finite(out->J, REACTOR_NM) == 0)) {
+        reactor_invalid(s, out);
+    }
 }
 
 /* One sample k of automatic operation (see reactor.h): y_meas = y(k), y_ref = y_c(k) in K;

@@ -79,6 +79,7 @@ static const reactor_plant_real_t REACTOR_PLANT_DET_ARM_BOUND = 0.04589151430824
 static const reactor_plant_real_t REACTOR_PLANT_DET_ARM_LAMBDA = 0.1;                /* forgetting of the settling filters */
 static const uint32_t REACTOR_PLANT_DET_REARM = 30u;                                 /* samples at the baseline that end a detection */
 static const reactor_plant_real_t REACTOR_PLANT_DET_REF_TOL = 0.01;                  /* |y_c(k) - y_c(k-1)| beyond: a reference change, K */
+static const reactor_plant_real_t REACTOR_PLANT_DET_REF_RES = 9.5367431640625e-07;   /* plus this fraction of |y_c| (2^-20: 8 float ulps) */
 
 /* ---------------------------------------------------------------- helpers */
 
@@ -215,7 +216,7 @@ static reactor_plant_real_t reactor_plant_detector(reactor_plant_state_t *s, rea
     if (fabs(s->det_my) <= REACTOR_PLANT_DET_ARM_BOUND) {
         settled = 1;
     }
-    if (fabs(y_ref - s->det_y_ref) > REACTOR_PLANT_DET_REF_TOL) {
+    if (fabs(y_ref - s->det_y_ref) > (REACTOR_PLANT_DET_REF_TOL + (REACTOR_PLANT_DET_REF_RES * fmax(fabs(y_ref), fabs(s->det_y_ref))))) {
         s->det_since = 0u;
     } else if (s->det_since >= REACTOR_PLANT_DET_SETTLE) {
         /* armed: latched until the next reference change */
@@ -272,31 +273,54 @@ static reactor_plant_real_t reactor_plant_detector(reactor_plant_state_t *s, rea
     return correction;
 }
 
-/* 1 if every real of the state is finite (|v| <= the largest finite double; false for NaN). */
-static int32_t reactor_plant_state_finite(const reactor_plant_state_t *s)
+/* 1 if the count reals at v are finite (|v| <= the largest finite double; false for NaN). */
+static int32_t reactor_plant_reals_finite(const reactor_plant_real_t *v, uint32_t count)
 {
-    const reactor_plant_real_t scalars[11] = { s->e, s->u_prev, s->f_hat_prev, s->det_b, s->det_bs, s->det_bf,
-                                            s->det_gp, s->det_gm, s->det_y_ref, s->det_held, s->ref_prev };
     int32_t ok = 1;
     uint32_t i;
 
-    for (i = 0u; i < REACTOR_PLANT_NX; ++i) {
-        if (!(fabs(s->z[i]) <= REACTOR_PLANT_REAL_MAX)) {
-            ok = 0;
-        }
-    }
-    for (i = 0u; i < REACTOR_PLANT_NM; ++i) {
-        if (!(fabs(s->S[i]) <= REACTOR_PLANT_REAL_MAX) || !(fabs(s->J[i]) <= REACTOR_PLANT_REAL_MAX)
-            || !(fabs(s->mu_prev[i]) <= REACTOR_PLANT_REAL_MAX) || !(fabs(s->e_i[i]) <= REACTOR_PLANT_REAL_MAX)) {
-            ok = 0;
-        }
-    }
-    for (i = 0u; i < 11u; ++i) {
-        if (!(fabs(scalars[i]) <= REACTOR_PLANT_REAL_MAX)) {
+    for (i = 0u; i < count; ++i) {
+        if (!(fabs(v[i]) <= REACTOR_PLANT_REAL_MAX)) {
             ok = 0;
         }
     }
     return ok;
+}
+
+/* 1 if every real of the state is finite (|v| <= the largest finite double; false for NaN). */
+static int32_t reactor_plant_state_finite(const reactor_plant_state_t *s)
+{
+    const reactor_plant_real_t scalars[14] = { s->e, s->u_prev, s->f_hat_prev, s->det_b, s->det_bs, s->det_bf,
+                                            s->det_gp, s->det_gm, s->det_y_ref, s->det_held, s->ref_prev,
+                                            s->det_sr, s->det_sy, s->det_my };
+
+    return ((reactor_plant_reals_finite(s->z, REACTOR_PLANT_NX) != 0) && (reactor_plant_reals_finite(s->e_i, REACTOR_PLANT_NM) != 0)
+            && (reactor_plant_reals_finite(s->S, REACTOR_PLANT_NM) != 0) && (reactor_plant_reals_finite(s->J, REACTOR_PLANT_NM) != 0)
+            && (reactor_plant_reals_finite(s->mu_prev, REACTOR_PLANT_NM) != 0)
+            && (reactor_plant_reals_finite(scalars, 14u) != 0)) ? 1 : 0;
+}
+
+/* The output of a corrupted state (STATE_INVALID, latched until _reset()): u_safe; no estimate of
+ * it reaches the caller (f-hat, x-hat, u_i and J are 0). The state is left as found (e_i included):
+ * _reset() rebuilds all of it from y and u. */
+static void reactor_plant_invalid(reactor_plant_state_t *s, reactor_plant_out_t *out)
+{
+    uint32_t i;
+
+    s->state_invalid = 1;
+    out->u = REACTOR_PLANT_U_SAFE;
+    out->f_hat = REACTOR_PLANT_ZERO;
+    out->active = ((s->active_prev >= 0) && (s->active_prev < (int32_t)REACTOR_PLANT_NM)) ? s->active_prev : 0;
+    out->status = REACTOR_PLANT_STATUS_STATE_INVALID;
+    out->detected = s->detected;
+    for (i = 0u; i < REACTOR_PLANT_NX; ++i) {
+        out->xhat[i] = REACTOR_PLANT_ZERO;
+    }
+    for (i = 0u; i < REACTOR_PLANT_NM; ++i) {
+        out->u_i[i] = REACTOR_PLANT_ZERO;
+        out->J[i] = REACTOR_PLANT_ZERO;
+    }
+    out->reserved = 0;
 }
 
 /* ---------------------------------------------------------------- API */
@@ -365,17 +389,21 @@ void reactor_plant_reset(reactor_plant_state_t *s, reactor_plant_real_t y_meas, 
     int32_t compensation = s->compensation;
     int32_t a = 0;
     uint32_t i;
+    /* u_applied within the declared input range [u_min, u_max]; a NaN or infinite one, or a y_meas
+     * that is not a valid reading, leaves the state invalid (STATE_INVALID until a valid _reset()) */
+    const int32_t valid = ((fabs(y_meas) <= REACTOR_PLANT_INPUT_LIMIT) && (fabs(u_applied) <= REACTOR_PLANT_REAL_MAX)) ? 1 : 0;
+    const reactor_plant_real_t u0 = fmin(fmax(u_applied, REACTOR_PLANT_U_MIN), REACTOR_PLANT_U_MAX);
 
     reactor_plant_start(s);
     s->compensation = compensation;
-    s->z[0] = REACTOR_PLANT_XEQ0[0] * u_applied;
-    s->z[1] = REACTOR_PLANT_XEQ0[1] * u_applied;
-    s->z[2] = REACTOR_PLANT_XEQ1[0] * u_applied;
-    s->z[3] = REACTOR_PLANT_XEQ1[1] * u_applied;
-    s->z[4] = REACTOR_PLANT_XEQ2[0] * u_applied;
+    s->z[0] = REACTOR_PLANT_XEQ0[0] * u0;
+    s->z[1] = REACTOR_PLANT_XEQ0[1] * u0;
+    s->z[2] = REACTOR_PLANT_XEQ1[0] * u0;
+    s->z[3] = REACTOR_PLANT_XEQ1[1] * u0;
+    s->z[4] = REACTOR_PLANT_XEQ2[0] * u0;
     s->z[5] = REACTOR_PLANT_ZERO;
-    reactor_plant_activations(u_applied, s->mu_prev);
-    reactor_plant_blocks(s->z, u_applied, w, c, cw);
+    reactor_plant_activations(u0, s->mu_prev);
+    reactor_plant_blocks(s->z, u0, w, c, cw);
     for (i = 0u; i < REACTOR_PLANT_NM; ++i) {
         y_model = y_model + (s->mu_prev[i] * c[i]);
         s->J[i] = REACTOR_PLANT_ONE - s->mu_prev[i];
@@ -391,10 +419,10 @@ void reactor_plant_reset(reactor_plant_state_t *s, reactor_plant_real_t y_meas, 
     }
     reactor_plant_laws(s->z, s->e_i, u_i);  /* e_i = 0 after _start(): u_i = -k_xi x_i */
     for (i = 0u; i < REACTOR_PLANT_NM; ++i) {
-        s->e_i[i] = -(u_applied - u_i[i]) / REACTOR_PLANT_KE[i];
+        s->e_i[i] = -(u0 - u_i[i]) / REACTOR_PLANT_KE[i];
     }
     s->e = s->e_i[a];
-    s->u_prev = u_applied;
+    s->u_prev = u0;
     s->f_hat_prev = f0;
     s->active_prev = a;
     s->det_b = f0;
@@ -402,6 +430,9 @@ void reactor_plant_reset(reactor_plant_state_t *s, reactor_plant_real_t y_meas, 
     s->det_bf = f0;
     s->det_y_ref = y_meas;
     s->ref_prev = y_meas;
+    if (valid == 0) {
+        s->state_invalid = 1;
+    }
 }
 
 /* Compensation mode from the next sample on (see reactor_plant.h): 0, or -1 and the mode unchanged for
@@ -455,21 +486,10 @@ static void reactor_plant_sample(reactor_plant_state_t *s, reactor_plant_real_t 
     uint32_t i;
 
     /* 0. Guard (docs/firmware.md, "Sensor loss and state integrity"). A state that is not finite
-     * (corrupted memory), now or since the last _reset(): u_safe and STATE_INVALID, latched. */
+     * (corrupted memory), now or since the last _reset(): u_safe and STATE_INVALID, latched (and
+     * at the end of the sample, if this sample's arithmetic overflowed). */
     if ((s->state_invalid != 0) || (reactor_plant_state_finite(s) == 0)) {
-        s->state_invalid = 1;
-        out->u = REACTOR_PLANT_U_SAFE;
-        out->f_hat = s->f_hat_prev;
-        out->active = s->active_prev;
-        out->status = REACTOR_PLANT_STATUS_STATE_INVALID;
-        out->detected = s->detected;
-        for (i = 0u; i < REACTOR_PLANT_NX; ++i) {
-            xhat[i] = s->z[i];
-        }
-        for (i = 0u; i < REACTOR_PLANT_NM; ++i) {
-            out->u_i[i] = REACTOR_PLANT_ZERO;
-            out->J[i] = s->J[i];
-        }
+        reactor_plant_invalid(s, out);
         return;
     }
     /* An invalid reading (NaN, infinite, or beyond the input limit, where the observer could
@@ -486,7 +506,7 @@ static void reactor_plant_sample(reactor_plant_state_t *s, reactor_plant_real_t 
     yc = s->ref_prev;
     if (manual != 0) {
         if (fabs(second) <= REACTOR_PLANT_REAL_MAX) {
-            u_man = second;
+            u_man = fmin(fmax(second, REACTOR_PLANT_U_MIN), REACTOR_PLANT_U_MAX);  /* the declared input range */
             second_ok = 1;
         }
     } else if (fabs(second) <= REACTOR_PLANT_INPUT_LIMIT) {
@@ -682,6 +702,13 @@ static void reactor_plant_sample(reactor_plant_state_t *s, reactor_plant_real_t 
     }
     out->detected = s->detected;
     out->reserved = 0;
+    /* 9. Estimates that overflowed in this sample (finite but huge values, e.g. a corrupted z): u_safe
+     * and STATE_INVALID now, not one sample later, and no infinite estimate output. (A state that
+     * overflowed behind finite outputs is caught by the next sample's guard.) */
+    if ((reactor_plant_reals_finite(xhat, REACTOR_PLANT_NX) == 0) || (reactor_plant_reals_finite(out->u_i, REACTOR_PLANT_NM) == 0)
+        || (reactor_plant_reals_finite(out->J, REACTOR_PLANT_NM) == 0)) {
+        reactor_plant_invalid(s, out);
+    }
 }
 
 /* One sample k of automatic operation (see reactor_plant.h): y_meas = y(k), y_ref = y_c(k) in K;

@@ -76,12 +76,13 @@ static const uint32_t TANK_MAX_HOLD = 50u;                   /* invalid samples 
 static const uint32_t TANK_RECOVER = 106u;                   /* samples of ESTIMATE_INVALID after the sensor is back */
 static const tank_real_t TANK_REAL_MAX = DBL_MAX;            /* the largest finite value */
 /* Fault detector (docs/method.md, "Detection-gated compensation"), calibrated by mmdesign design */
-static const tank_real_t TANK_DET_LAMBDA = 0.02;             /* baseline forgetting */
-static const tank_real_t TANK_DET_NU = 0.03038604775770128;  /* CUSUM drift, m */
-static const tank_real_t TANK_DET_H = 0.006189105051087241;  /* CUSUM threshold, m */
-static const uint32_t TANK_DET_SETTLE = 150u;                /* samples inhibited after a reference change */
-static const uint32_t TANK_DET_REARM = 30u;                  /* samples at the baseline that end a detection */
-static const tank_real_t TANK_DET_REF_TOL = 0.0;             /* |y_c(k) - y_c(k-1)| beyond: a reference change, m */
+static const tank_real_t TANK_DET_LAMBDA = 0.02;                  /* baseline forgetting */
+static const tank_real_t TANK_DET_NU = 0.03038604775770128;       /* CUSUM drift, m */
+static const tank_real_t TANK_DET_H = 0.006189105051087241;       /* CUSUM threshold, m */
+static const uint32_t TANK_DET_SETTLE = 150u;                     /* samples inhibited after a reference change */
+static const uint32_t TANK_DET_REARM = 30u;                       /* samples at the baseline that end a detection */
+static const tank_real_t TANK_DET_REF_TOL = 0.0;                  /* |y_c(k) - y_c(k-1)| beyond: a reference change, m */
+static const tank_real_t TANK_DET_REF_RES = 9.5367431640625e-07;  /* plus this fraction of |y_c| (2^-20: 8 float ulps) */
 
 /* ---------------------------------------------------------------- helpers */
 
@@ -209,7 +210,7 @@ static tank_real_t tank_detector(tank_state_t *s, tank_real_t r, tank_real_t y_m
     int32_t armed;
 
     (void)y_meas;  /* fixed arming: the measurement is not used */
-    if (fabs(y_ref - s->det_y_ref) > TANK_DET_REF_TOL) {
+    if (fabs(y_ref - s->det_y_ref) > (TANK_DET_REF_TOL + (TANK_DET_REF_RES * fmax(fabs(y_ref), fabs(s->det_y_ref))))) {
         s->det_since = 0u;
     } else if (s->det_since < TANK_DET_SETTLE) {
         s->det_since = s->det_since + 1u;
@@ -263,31 +264,53 @@ static tank_real_t tank_detector(tank_state_t *s, tank_real_t r, tank_real_t y_m
     return correction;
 }
 
+/* 1 if the count reals at v are finite (|v| <= the largest finite double; false for NaN). */
+static int32_t tank_reals_finite(const tank_real_t *v, uint32_t count)
+{
+    int32_t ok = 1;
+    uint32_t i;
+
+    for (i = 0u; i < count; ++i) {
+        if (!(fabs(v[i]) <= TANK_REAL_MAX)) {
+            ok = 0;
+        }
+    }
+    return ok;
+}
+
 /* 1 if every real of the state is finite (|v| <= the largest finite double; false for NaN). */
 static int32_t tank_state_finite(const tank_state_t *s)
 {
     const tank_real_t scalars[11] = { s->e, s->u_prev, s->f_hat_prev, s->det_b, s->det_bs, s->det_bf,
                                             s->det_gp, s->det_gm, s->det_y_ref, s->det_held, s->ref_prev };
-    int32_t ok = 1;
+
+    return ((tank_reals_finite(s->z, TANK_NX) != 0) && (tank_reals_finite(s->e_i, TANK_NM) != 0)
+            && (tank_reals_finite(s->S, TANK_NM) != 0) && (tank_reals_finite(s->J, TANK_NM) != 0)
+            && (tank_reals_finite(s->mu_prev, TANK_NM) != 0)
+            && (tank_reals_finite(scalars, 11u) != 0)) ? 1 : 0;
+}
+
+/* The output of a corrupted state (STATE_INVALID, latched until _reset()): u_safe; no estimate of
+ * it reaches the caller (f-hat, x-hat, u_i and J are 0). The state is left as found (e_i included):
+ * _reset() rebuilds all of it from y and u. */
+static void tank_invalid(tank_state_t *s, tank_out_t *out)
+{
     uint32_t i;
 
+    s->state_invalid = 1;
+    out->u = TANK_U_SAFE;
+    out->f_hat = TANK_ZERO;
+    out->active = ((s->active_prev >= 0) && (s->active_prev < (int32_t)TANK_NM)) ? s->active_prev : 0;
+    out->status = TANK_STATUS_STATE_INVALID;
+    out->detected = s->detected;
     for (i = 0u; i < TANK_NX; ++i) {
-        if (!(fabs(s->z[i]) <= TANK_REAL_MAX)) {
-            ok = 0;
-        }
+        out->xhat[i] = TANK_ZERO;
     }
     for (i = 0u; i < TANK_NM; ++i) {
-        if (!(fabs(s->S[i]) <= TANK_REAL_MAX) || !(fabs(s->J[i]) <= TANK_REAL_MAX)
-            || !(fabs(s->mu_prev[i]) <= TANK_REAL_MAX) || !(fabs(s->e_i[i]) <= TANK_REAL_MAX)) {
-            ok = 0;
-        }
+        out->u_i[i] = TANK_ZERO;
+        out->J[i] = TANK_ZERO;
     }
-    for (i = 0u; i < 11u; ++i) {
-        if (!(fabs(scalars[i]) <= TANK_REAL_MAX)) {
-            ok = 0;
-        }
-    }
-    return ok;
+    out->reserved = 0;
 }
 
 /* ---------------------------------------------------------------- API */
@@ -353,18 +376,22 @@ void tank_reset(tank_state_t *s, tank_real_t y_meas, tank_real_t u_applied)
     int32_t compensation = s->compensation;
     int32_t a = 0;
     uint32_t i;
+    /* u_applied within the declared input range [u_min, u_max]; a NaN or infinite one, or a y_meas
+     * that is not a valid reading, leaves the state invalid (STATE_INVALID until a valid _reset()) */
+    const int32_t valid = ((fabs(y_meas) <= TANK_INPUT_LIMIT) && (fabs(u_applied) <= TANK_REAL_MAX)) ? 1 : 0;
+    const tank_real_t u0 = fmin(fmax(u_applied, TANK_U_MIN), TANK_U_MAX);
 
     tank_start(s);
     s->compensation = compensation;
-    s->z[0] = TANK_XEQ0[0] * u_applied;
-    s->z[1] = TANK_XEQ0[1] * u_applied;
-    s->z[2] = TANK_XEQ1[0] * u_applied;
-    s->z[3] = TANK_XEQ1[1] * u_applied;
-    s->z[4] = TANK_XEQ2[0] * u_applied;
-    s->z[5] = TANK_XEQ2[1] * u_applied;
+    s->z[0] = TANK_XEQ0[0] * u0;
+    s->z[1] = TANK_XEQ0[1] * u0;
+    s->z[2] = TANK_XEQ1[0] * u0;
+    s->z[3] = TANK_XEQ1[1] * u0;
+    s->z[4] = TANK_XEQ2[0] * u0;
+    s->z[5] = TANK_XEQ2[1] * u0;
     s->z[6] = TANK_ZERO;
-    tank_activations(u_applied, s->mu_prev);
-    tank_blocks(s->z, u_applied, w, c, cw);
+    tank_activations(u0, s->mu_prev);
+    tank_blocks(s->z, u0, w, c, cw);
     for (i = 0u; i < TANK_NM; ++i) {
         y_model = y_model + (s->mu_prev[i] * c[i]);
     }
@@ -379,10 +406,10 @@ void tank_reset(tank_state_t *s, tank_real_t y_meas, tank_real_t u_applied)
     }
     tank_laws(s->z, s->e_i, u_i);  /* e_i = 0 after _start(): u_i = -k_xi x_i */
     for (i = 0u; i < TANK_NM; ++i) {
-        s->e_i[i] = -(u_applied - u_i[a]) / TANK_KE[a];
+        s->e_i[i] = -(u0 - u_i[a]) / TANK_KE[a];
     }
     s->e = s->e_i[a];
-    s->u_prev = u_applied;
+    s->u_prev = u0;
     s->f_hat_prev = f0;
     s->active_prev = a;
     s->det_b = f0;
@@ -390,6 +417,9 @@ void tank_reset(tank_state_t *s, tank_real_t y_meas, tank_real_t u_applied)
     s->det_bf = f0;
     s->det_y_ref = y_meas;
     s->ref_prev = y_meas;
+    if (valid == 0) {
+        s->state_invalid = 1;
+    }
 }
 
 /* Compensation mode from the next sample on (see tank.h): 0, or -1 and the mode unchanged for
@@ -445,21 +475,10 @@ static void tank_sample(tank_state_t *s, tank_real_t y_meas, tank_real_t second,
     uint32_t i;
 
     /* 0. Guard (docs/firmware.md, "Sensor loss and state integrity"). A state that is not finite
-     * (corrupted memory), now or since the last _reset(): u_safe and STATE_INVALID, latched. */
+     * (corrupted memory), now or since the last _reset(): u_safe and STATE_INVALID, latched (and
+     * at the end of the sample, if this sample's arithmetic overflowed). */
     if ((s->state_invalid != 0) || (tank_state_finite(s) == 0)) {
-        s->state_invalid = 1;
-        out->u = TANK_U_SAFE;
-        out->f_hat = s->f_hat_prev;
-        out->active = s->active_prev;
-        out->status = TANK_STATUS_STATE_INVALID;
-        out->detected = s->detected;
-        for (i = 0u; i < TANK_NX; ++i) {
-            xhat[i] = s->z[i];
-        }
-        for (i = 0u; i < TANK_NM; ++i) {
-            out->u_i[i] = TANK_ZERO;
-            out->J[i] = s->J[i];
-        }
+        tank_invalid(s, out);
         return;
     }
     /* An invalid reading (NaN, infinite, or beyond the input limit, where the observer could
@@ -476,7 +495,7 @@ static void tank_sample(tank_state_t *s, tank_real_t y_meas, tank_real_t second,
     yc = s->ref_prev;
     if (manual != 0) {
         if (fabs(second) <= TANK_REAL_MAX) {
-            u_man = second;
+            u_man = fmin(fmax(second, TANK_U_MIN), TANK_U_MAX);  /* the declared input range */
             second_ok = 1;
         }
     } else if (fabs(second) <= TANK_INPUT_LIMIT) {
@@ -670,6 +689,13 @@ static void tank_sample(tank_state_t *s, tank_real_t y_meas, tank_real_t second,
     }
     out->detected = s->detected;
     out->reserved = 0;
+    /* 9. Estimates that overflowed in this sample (finite but huge values, e.g. a corrupted z): u_safe
+     * and STATE_INVALID now, not one sample later, and no infinite estimate output. (A state that
+     * overflowed behind finite outputs is caught by the next sample's guard.) */
+    if ((tank_reals_finite(xhat, TANK_NX) == 0) || (tank_reals_finite(out->u_i, TANK_NM) == 0)
+        || (tank_reals_finite(out->J, TANK_NM) == 0)) {
+        tank_invalid(s, out);
+    }
 }
 
 /* One sample k of automatic operation (see tank.h): y_meas = y(k), y_ref = y_c(k) in m;

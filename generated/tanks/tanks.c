@@ -83,12 +83,13 @@ static const uint32_t TANKS_MAX_HOLD = 50u;                  /* invalid samples 
 static const uint32_t TANKS_RECOVER = 69u;                   /* samples of ESTIMATE_INVALID after the sensor is back */
 static const tanks_real_t TANKS_REAL_MAX = DBL_MAX;          /* the largest finite value */
 /* Fault detector (docs/method.md, "Detection-gated compensation"), calibrated by mmdesign design */
-static const tanks_real_t TANKS_DET_LAMBDA = 0.02;              /* baseline forgetting */
-static const tanks_real_t TANKS_DET_NU = 0.010541901552091254;  /* CUSUM drift, m */
-static const tanks_real_t TANKS_DET_H = 0.006198220622830978;   /* CUSUM threshold, m */
-static const uint32_t TANKS_DET_SETTLE = 150u;                  /* samples inhibited after a reference change */
-static const uint32_t TANKS_DET_REARM = 30u;                    /* samples at the baseline that end a detection */
-static const tanks_real_t TANKS_DET_REF_TOL = 0.0;              /* |y_c(k) - y_c(k-1)| beyond: a reference change, m */
+static const tanks_real_t TANKS_DET_LAMBDA = 0.02;                  /* baseline forgetting */
+static const tanks_real_t TANKS_DET_NU = 0.010538313995508988;      /* CUSUM drift, m */
+static const tanks_real_t TANKS_DET_H = 0.006192873324730485;       /* CUSUM threshold, m */
+static const uint32_t TANKS_DET_SETTLE = 150u;                      /* samples inhibited after a reference change */
+static const uint32_t TANKS_DET_REARM = 30u;                        /* samples at the baseline that end a detection */
+static const tanks_real_t TANKS_DET_REF_TOL = 0.0;                  /* |y_c(k) - y_c(k-1)| beyond: a reference change, m */
+static const tanks_real_t TANKS_DET_REF_RES = 9.5367431640625e-07;  /* plus this fraction of |y_c| (2^-20: 8 float ulps) */
 
 /* ---------------------------------------------------------------- helpers */
 
@@ -216,7 +217,7 @@ static tanks_real_t tanks_detector(tanks_state_t *s, tanks_real_t r, tanks_real_
     int32_t armed;
 
     (void)y_meas;  /* fixed arming: the measurement is not used */
-    if (fabs(y_ref - s->det_y_ref) > TANKS_DET_REF_TOL) {
+    if (fabs(y_ref - s->det_y_ref) > (TANKS_DET_REF_TOL + (TANKS_DET_REF_RES * fmax(fabs(y_ref), fabs(s->det_y_ref))))) {
         s->det_since = 0u;
     } else if (s->det_since < TANKS_DET_SETTLE) {
         s->det_since = s->det_since + 1u;
@@ -270,31 +271,53 @@ static tanks_real_t tanks_detector(tanks_state_t *s, tanks_real_t r, tanks_real_
     return correction;
 }
 
+/* 1 if the count reals at v are finite (|v| <= the largest finite double; false for NaN). */
+static int32_t tanks_reals_finite(const tanks_real_t *v, uint32_t count)
+{
+    int32_t ok = 1;
+    uint32_t i;
+
+    for (i = 0u; i < count; ++i) {
+        if (!(fabs(v[i]) <= TANKS_REAL_MAX)) {
+            ok = 0;
+        }
+    }
+    return ok;
+}
+
 /* 1 if every real of the state is finite (|v| <= the largest finite double; false for NaN). */
 static int32_t tanks_state_finite(const tanks_state_t *s)
 {
     const tanks_real_t scalars[11] = { s->e, s->u_prev, s->f_hat_prev, s->det_b, s->det_bs, s->det_bf,
                                             s->det_gp, s->det_gm, s->det_y_ref, s->det_held, s->ref_prev };
-    int32_t ok = 1;
+
+    return ((tanks_reals_finite(s->z, TANKS_NX) != 0) && (tanks_reals_finite(s->e_i, TANKS_NM) != 0)
+            && (tanks_reals_finite(s->S, TANKS_NM) != 0) && (tanks_reals_finite(s->J, TANKS_NM) != 0)
+            && (tanks_reals_finite(s->mu_prev, TANKS_NM) != 0)
+            && (tanks_reals_finite(scalars, 11u) != 0)) ? 1 : 0;
+}
+
+/* The output of a corrupted state (STATE_INVALID, latched until _reset()): u_safe; no estimate of
+ * it reaches the caller (f-hat, x-hat, u_i and J are 0). The state is left as found (e_i included):
+ * _reset() rebuilds all of it from y and u. */
+static void tanks_invalid(tanks_state_t *s, tanks_out_t *out)
+{
     uint32_t i;
 
+    s->state_invalid = 1;
+    out->u = TANKS_U_SAFE;
+    out->f_hat = TANKS_ZERO;
+    out->active = ((s->active_prev >= 0) && (s->active_prev < (int32_t)TANKS_NM)) ? s->active_prev : 0;
+    out->status = TANKS_STATUS_STATE_INVALID;
+    out->detected = s->detected;
     for (i = 0u; i < TANKS_NX; ++i) {
-        if (!(fabs(s->z[i]) <= TANKS_REAL_MAX)) {
-            ok = 0;
-        }
+        out->xhat[i] = TANKS_ZERO;
     }
     for (i = 0u; i < TANKS_NM; ++i) {
-        if (!(fabs(s->S[i]) <= TANKS_REAL_MAX) || !(fabs(s->J[i]) <= TANKS_REAL_MAX)
-            || !(fabs(s->mu_prev[i]) <= TANKS_REAL_MAX) || !(fabs(s->e_i[i]) <= TANKS_REAL_MAX)) {
-            ok = 0;
-        }
+        out->u_i[i] = TANKS_ZERO;
+        out->J[i] = TANKS_ZERO;
     }
-    for (i = 0u; i < 11u; ++i) {
-        if (!(fabs(scalars[i]) <= TANKS_REAL_MAX)) {
-            ok = 0;
-        }
-    }
-    return ok;
+    out->reserved = 0;
 }
 
 /* ---------------------------------------------------------------- API */
@@ -361,18 +384,22 @@ void tanks_reset(tanks_state_t *s, tanks_real_t y_meas, tanks_real_t u_applied)
     int32_t compensation = s->compensation;
     int32_t a = 0;
     uint32_t i;
+    /* u_applied within the declared input range [u_min, u_max]; a NaN or infinite one, or a y_meas
+     * that is not a valid reading, leaves the state invalid (STATE_INVALID until a valid _reset()) */
+    const int32_t valid = ((fabs(y_meas) <= TANKS_INPUT_LIMIT) && (fabs(u_applied) <= TANKS_REAL_MAX)) ? 1 : 0;
+    const tanks_real_t u0 = fmin(fmax(u_applied, TANKS_U_MIN), TANKS_U_MAX);
 
     tanks_start(s);
     s->compensation = compensation;
-    s->z[0] = (TANKS_XEQ0[0] * u_applied) + TANKS_XOFF0[0];
-    s->z[1] = (TANKS_XEQ0[1] * u_applied) + TANKS_XOFF0[1];
-    s->z[2] = (TANKS_XEQ1[0] * u_applied) + TANKS_XOFF1[0];
-    s->z[3] = (TANKS_XEQ1[1] * u_applied) + TANKS_XOFF1[1];
-    s->z[4] = (TANKS_XEQ2[0] * u_applied) + TANKS_XOFF2[0];
-    s->z[5] = (TANKS_XEQ2[1] * u_applied) + TANKS_XOFF2[1];
+    s->z[0] = (TANKS_XEQ0[0] * u0) + TANKS_XOFF0[0];
+    s->z[1] = (TANKS_XEQ0[1] * u0) + TANKS_XOFF0[1];
+    s->z[2] = (TANKS_XEQ1[0] * u0) + TANKS_XOFF1[0];
+    s->z[3] = (TANKS_XEQ1[1] * u0) + TANKS_XOFF1[1];
+    s->z[4] = (TANKS_XEQ2[0] * u0) + TANKS_XOFF2[0];
+    s->z[5] = (TANKS_XEQ2[1] * u0) + TANKS_XOFF2[1];
     s->z[6] = TANKS_ZERO;
-    tanks_activations(u_applied, s->mu_prev);
-    tanks_blocks(s->z, u_applied, w, c, cw);
+    tanks_activations(u0, s->mu_prev);
+    tanks_blocks(s->z, u0, w, c, cw);
     for (i = 0u; i < TANKS_NM; ++i) {
         y_model = y_model + (s->mu_prev[i] * c[i]);
         s->J[i] = TANKS_ONE - s->mu_prev[i];
@@ -389,10 +416,10 @@ void tanks_reset(tanks_state_t *s, tanks_real_t y_meas, tanks_real_t u_applied)
     }
     tanks_laws(s->z, s->e_i, u_i);  /* e_i = 0 after _start(): u_i = -k_xi x_i */
     for (i = 0u; i < TANKS_NM; ++i) {
-        s->e_i[i] = -(u_applied - u_i[i]) / TANKS_KE[i];
+        s->e_i[i] = -(u0 - u_i[i]) / TANKS_KE[i];
     }
     s->e = s->e_i[a];
-    s->u_prev = u_applied;
+    s->u_prev = u0;
     s->f_hat_prev = f0;
     s->active_prev = a;
     s->det_b = f0;
@@ -400,6 +427,9 @@ void tanks_reset(tanks_state_t *s, tanks_real_t y_meas, tanks_real_t u_applied)
     s->det_bf = f0;
     s->det_y_ref = y_meas;
     s->ref_prev = y_meas;
+    if (valid == 0) {
+        s->state_invalid = 1;
+    }
 }
 
 /* Compensation mode from the next sample on (see tanks.h): 0, or -1 and the mode unchanged for
@@ -453,21 +483,10 @@ static void tanks_sample(tanks_state_t *s, tanks_real_t y_meas, tanks_real_t sec
     uint32_t i;
 
     /* 0. Guard (docs/firmware.md, "Sensor loss and state integrity"). A state that is not finite
-     * (corrupted memory), now or since the last _reset(): u_safe and STATE_INVALID, latched. */
+     * (corrupted memory), now or since the last _reset(): u_safe and STATE_INVALID, latched (and
+     * at the end of the sample, if this sample's arithmetic overflowed). */
     if ((s->state_invalid != 0) || (tanks_state_finite(s) == 0)) {
-        s->state_invalid = 1;
-        out->u = TANKS_U_SAFE;
-        out->f_hat = s->f_hat_prev;
-        out->active = s->active_prev;
-        out->status = TANKS_STATUS_STATE_INVALID;
-        out->detected = s->detected;
-        for (i = 0u; i < TANKS_NX; ++i) {
-            xhat[i] = s->z[i];
-        }
-        for (i = 0u; i < TANKS_NM; ++i) {
-            out->u_i[i] = TANKS_ZERO;
-            out->J[i] = s->J[i];
-        }
+        tanks_invalid(s, out);
         return;
     }
     /* An invalid reading (NaN, infinite, or beyond the input limit, where the observer could
@@ -484,7 +503,7 @@ static void tanks_sample(tanks_state_t *s, tanks_real_t y_meas, tanks_real_t sec
     yc = s->ref_prev;
     if (manual != 0) {
         if (fabs(second) <= TANKS_REAL_MAX) {
-            u_man = second;
+            u_man = fmin(fmax(second, TANKS_U_MIN), TANKS_U_MAX);  /* the declared input range */
             second_ok = 1;
         }
     } else if (fabs(second) <= TANKS_INPUT_LIMIT) {
@@ -684,6 +703,13 @@ static void tanks_sample(tanks_state_t *s, tanks_real_t y_meas, tanks_real_t sec
     }
     out->detected = s->detected;
     out->reserved = 0;
+    /* 9. Estimates that overflowed in this sample (finite but huge values, e.g. a corrupted z): u_safe
+     * and STATE_INVALID now, not one sample later, and no infinite estimate output. (A state that
+     * overflowed behind finite outputs is caught by the next sample's guard.) */
+    if ((tanks_reals_finite(xhat, TANKS_NX) == 0) || (tanks_reals_finite(out->u_i, TANKS_NM) == 0)
+        || (tanks_reals_finite(out->J, TANKS_NM) == 0)) {
+        tanks_invalid(s, out);
+    }
 }
 
 /* One sample k of automatic operation (see tanks.h): y_meas = y(k), y_ref = y_c(k) in m;

@@ -18,11 +18,14 @@
  * and 3 exponentials). Manual mode: tanks_track() instead of _step().
  * Memory: sizeof(tanks_state_t) = 280 B, sizeof(tanks_out_t) = 136 B (double, no padding:
  * the same on the host and on the Cortex-M4F); no .data, no .bss.
- * Stack and instruction figures: not measured for this spec (make firmware, then make generate).
+ * Cortex-M4F (make firmware, -O2, hard float, this spec): flash 7264 B, stack of tanks_step()
+ * 472 B; 20472 instructions per step on the Cortex-M4 (mean over the PIL runs under
+ * QEMU -icount, the longest step 21240), 1125 on the host (x86-64).
  * Sensor loss: a NaN, infinite or out-of-range y_meas sets TANKS_STATUS_INPUT_INVALID and
  * _ESTIMATE_INVALID; the control runs on the observer's prediction of y. After 50 invalid
  * samples in a row u = u_safe = 0 L/s and _SENSOR_LOST latches: once the sensor reads
- * again, call tanks_reset(s, y, u applied) to resume. A non-finite state gives u_safe and
+ * again, call tanks_reset(s, y, u applied) to resume. A non-finite state (at the start of a
+ * step, or estimates that overflowed within it) gives u_safe, f-hat = x-hat = u_i = J = 0 and
  * _STATE_INVALID until tanks_reset(). Units: y, y_ref and f-hat in m, u in L/s.
  */
 #ifndef TANKS_H
@@ -106,7 +109,9 @@ void tanks_init(tanks_state_t *s);
  * input now applied (L/s). Each partial model is put at its equilibrium under u_applied,
  * f-hat takes the rest of y_meas, the controller with the largest activation is applied and the
  * integrators are set so that every law gives u_applied: the next tanks_step() gives u_applied plus
- * one sample of integral action (k_e T (y_c - y~)). The compensation mode is kept. */
+ * one sample of integral action (k_e T (y_c - y~)). The compensation mode is kept. u_applied is
+ * taken within [u_min, u_max]; a y_meas that is not a valid reading (NaN, infinite, beyond the input
+ * limit) or a NaN or infinite u_applied leaves the state STATE_INVALID until a valid _reset(). */
 void tanks_reset(tanks_state_t *s, tanks_real_t y_meas, tanks_real_t u_applied);
 
 /* One sample of manual mode, instead of tanks_step(), while the operator (or an override, or an
@@ -116,7 +121,8 @@ void tanks_reset(tanks_state_t *s, tanks_real_t y_meas, tanks_real_t u_applied);
  * (with the integral increment of the last valid reference y_c, which the detector and the criteria
  * see too): the first tanks_step() after it gives u_applied but for one sample's change of
  * x-hat and y~ (bumpless return to automatic). Sensor loss is handled as in tanks_step(); a
- * u_applied that is NaN or infinite is taken as u(k-1). Nothing is output: a latched
+ * u_applied that is NaN or infinite is taken as u(k-1), one beyond a limit as that limit.
+ * Nothing is output: a latched
  * TANKS_STATUS_SENSOR_LOST or _STATE_INVALID shows in the next tanks_step(). */
 void tanks_track(tanks_state_t *s, tanks_real_t y_meas, tanks_real_t u_applied);
 

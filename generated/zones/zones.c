@@ -179,31 +179,53 @@ static void zones_laws(const zones_real_t xhat[4], const zones_real_t e[3], zone
     u_i[2] = -((ZONES_KX2[0] * xhat[2])) - (ZONES_KE[2] * e[2]);
 }
 
+/* 1 if the count reals at v are finite (|v| <= the largest finite double; false for NaN). */
+static int32_t zones_reals_finite(const zones_real_t *v, uint32_t count)
+{
+    int32_t ok = 1;
+    uint32_t i;
+
+    for (i = 0u; i < count; ++i) {
+        if (!(fabs(v[i]) <= ZONES_REAL_MAX)) {
+            ok = 0;
+        }
+    }
+    return ok;
+}
+
 /* 1 if every real of the state is finite (|v| <= the largest finite double; false for NaN). */
 static int32_t zones_state_finite(const zones_state_t *s)
 {
     const zones_real_t scalars[11] = { s->e, s->u_prev, s->f_hat_prev, s->det_b, s->det_bs, s->det_bf,
                                             s->det_gp, s->det_gm, s->det_y_ref, s->det_held, s->ref_prev };
-    int32_t ok = 1;
+
+    return ((zones_reals_finite(s->z, ZONES_NX) != 0) && (zones_reals_finite(s->e_i, ZONES_NM) != 0)
+            && (zones_reals_finite(s->S, ZONES_NM) != 0) && (zones_reals_finite(s->J, ZONES_NM) != 0)
+            && (zones_reals_finite(s->mu_prev, ZONES_NM) != 0)
+            && (zones_reals_finite(scalars, 11u) != 0)) ? 1 : 0;
+}
+
+/* The output of a corrupted state (STATE_INVALID, latched until _reset()): u_safe; no estimate of
+ * it reaches the caller (f-hat, x-hat, u_i and J are 0). The state is left as found (e_i included):
+ * _reset() rebuilds all of it from y and u. */
+static void zones_invalid(zones_state_t *s, zones_out_t *out)
+{
     uint32_t i;
 
+    s->state_invalid = 1;
+    out->u = ZONES_U_SAFE;
+    out->f_hat = ZONES_ZERO;
+    out->active = ((s->active_prev >= 0) && (s->active_prev < (int32_t)ZONES_NM)) ? s->active_prev : 0;
+    out->status = ZONES_STATUS_STATE_INVALID;
+    out->detected = s->detected;
     for (i = 0u; i < ZONES_NX; ++i) {
-        if (!(fabs(s->z[i]) <= ZONES_REAL_MAX)) {
-            ok = 0;
-        }
+        out->xhat[i] = ZONES_ZERO;
     }
     for (i = 0u; i < ZONES_NM; ++i) {
-        if (!(fabs(s->S[i]) <= ZONES_REAL_MAX) || !(fabs(s->J[i]) <= ZONES_REAL_MAX)
-            || !(fabs(s->mu_prev[i]) <= ZONES_REAL_MAX) || !(fabs(s->e_i[i]) <= ZONES_REAL_MAX)) {
-            ok = 0;
-        }
+        out->u_i[i] = ZONES_ZERO;
+        out->J[i] = ZONES_ZERO;
     }
-    for (i = 0u; i < 11u; ++i) {
-        if (!(fabs(scalars[i]) <= ZONES_REAL_MAX)) {
-            ok = 0;
-        }
-    }
-    return ok;
+    out->reserved = 0;
 }
 
 /* ---------------------------------------------------------------- API */
@@ -269,15 +291,19 @@ void zones_reset(zones_state_t *s, zones_real_t y_meas, zones_real_t u_applied)
     int32_t compensation = s->compensation;
     int32_t a = 0;
     uint32_t i;
+    /* u_applied within the declared input range [u_min, u_max]; a NaN or infinite one, or a y_meas
+     * that is not a valid reading, leaves the state invalid (STATE_INVALID until a valid _reset()) */
+    const int32_t valid = ((fabs(y_meas) <= ZONES_INPUT_LIMIT) && (fabs(u_applied) <= ZONES_REAL_MAX)) ? 1 : 0;
+    const zones_real_t u0 = fmin(fmax(u_applied, ZONES_U_MIN), ZONES_U_MAX);
 
     zones_start(s);
     s->compensation = compensation;
-    s->z[0] = ZONES_XEQ0[0] * u_applied;
-    s->z[1] = ZONES_XEQ1[0] * u_applied;
-    s->z[2] = ZONES_XEQ2[0] * u_applied;
+    s->z[0] = ZONES_XEQ0[0] * u0;
+    s->z[1] = ZONES_XEQ1[0] * u0;
+    s->z[2] = ZONES_XEQ2[0] * u0;
     s->z[3] = ZONES_ZERO;
-    zones_activations(u_applied, s->mu_prev);
-    zones_blocks(s->z, u_applied, w, c, cw);
+    zones_activations(u0, s->mu_prev);
+    zones_blocks(s->z, u0, w, c, cw);
     for (i = 0u; i < ZONES_NM; ++i) {
         y_model = y_model + (s->mu_prev[i] * c[i]);
         s->J[i] = ZONES_ONE - s->mu_prev[i];
@@ -293,10 +319,10 @@ void zones_reset(zones_state_t *s, zones_real_t y_meas, zones_real_t u_applied)
     }
     zones_laws(s->z, s->e_i, u_i);  /* e_i = 0 after _start(): u_i = -k_xi x_i */
     for (i = 0u; i < ZONES_NM; ++i) {
-        s->e_i[i] = -(u_applied - u_i[i]) / ZONES_KE[i];
+        s->e_i[i] = -(u0 - u_i[i]) / ZONES_KE[i];
     }
     s->e = s->e_i[a];
-    s->u_prev = u_applied;
+    s->u_prev = u0;
     s->f_hat_prev = f0;
     s->active_prev = a;
     s->det_b = f0;
@@ -304,6 +330,9 @@ void zones_reset(zones_state_t *s, zones_real_t y_meas, zones_real_t u_applied)
     s->det_bf = f0;
     s->det_y_ref = y_meas;
     s->ref_prev = y_meas;
+    if (valid == 0) {
+        s->state_invalid = 1;
+    }
 }
 
 /* Compensation mode from the next sample on (see zones.h): 0, or -1 and the mode unchanged for
@@ -356,21 +385,10 @@ static void zones_sample(zones_state_t *s, zones_real_t y_meas, zones_real_t sec
     uint32_t i;
 
     /* 0. Guard (docs/firmware.md, "Sensor loss and state integrity"). A state that is not finite
-     * (corrupted memory), now or since the last _reset(): u_safe and STATE_INVALID, latched. */
+     * (corrupted memory), now or since the last _reset(): u_safe and STATE_INVALID, latched (and
+     * at the end of the sample, if this sample's arithmetic overflowed). */
     if ((s->state_invalid != 0) || (zones_state_finite(s) == 0)) {
-        s->state_invalid = 1;
-        out->u = ZONES_U_SAFE;
-        out->f_hat = s->f_hat_prev;
-        out->active = s->active_prev;
-        out->status = ZONES_STATUS_STATE_INVALID;
-        out->detected = s->detected;
-        for (i = 0u; i < ZONES_NX; ++i) {
-            xhat[i] = s->z[i];
-        }
-        for (i = 0u; i < ZONES_NM; ++i) {
-            out->u_i[i] = ZONES_ZERO;
-            out->J[i] = s->J[i];
-        }
+        zones_invalid(s, out);
         return;
     }
     /* An invalid reading (NaN, infinite, or beyond the input limit, where the observer could
@@ -387,7 +405,7 @@ static void zones_sample(zones_state_t *s, zones_real_t y_meas, zones_real_t sec
     yc = s->ref_prev;
     if (manual != 0) {
         if (fabs(second) <= ZONES_REAL_MAX) {
-            u_man = second;
+            u_man = fmin(fmax(second, ZONES_U_MIN), ZONES_U_MAX);  /* the declared input range */
             second_ok = 1;
         }
     } else if (fabs(second) <= ZONES_INPUT_LIMIT) {
@@ -579,6 +597,13 @@ static void zones_sample(zones_state_t *s, zones_real_t y_meas, zones_real_t sec
     }
     out->detected = s->detected;
     out->reserved = 0;
+    /* 9. Estimates that overflowed in this sample (finite but huge values, e.g. a corrupted z): u_safe
+     * and STATE_INVALID now, not one sample later, and no infinite estimate output. (A state that
+     * overflowed behind finite outputs is caught by the next sample's guard.) */
+    if ((zones_reals_finite(xhat, ZONES_NX) == 0) || (zones_reals_finite(out->u_i, ZONES_NM) == 0)
+        || (zones_reals_finite(out->J, ZONES_NM) == 0)) {
+        zones_invalid(s, out);
+    }
 }
 
 /* One sample k of automatic operation (see zones.h): y_meas = y(k), y_ref = y_c(k) in output units;

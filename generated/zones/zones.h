@@ -18,12 +18,14 @@
  * and 3 exponentials). Manual mode: zones_track() instead of _step().
  * Memory: sizeof(zones_state_t) = 256 B, sizeof(zones_out_t) = 112 B (double, no padding:
  * the same on the host and on the Cortex-M4F); no .data, no .bss.
- * Cortex-M4F (make firmware, -O2, hard float, this spec): flash 4844 B, stack of zones_step()
- * 464 B, 844 instructions per step on the host (x86-64; the M4 count is not measured).
+ * Cortex-M4F (make firmware, -O2, hard float, this spec): flash 5264 B, stack of zones_step()
+ * 472 B; 17060 instructions per step on the Cortex-M4 (mean over the PIL runs under
+ * QEMU -icount, the longest step 17360), 899 on the host (x86-64).
  * Sensor loss: a NaN, infinite or out-of-range y_meas sets ZONES_STATUS_INPUT_INVALID and
  * _ESTIMATE_INVALID; the control runs on the observer's prediction of y. After 50 invalid
  * samples in a row u = u_safe = 0 and _SENSOR_LOST latches: once the sensor reads
- * again, call zones_reset(s, y, u applied) to resume. A non-finite state gives u_safe and
+ * again, call zones_reset(s, y, u applied) to resume. A non-finite state (at the start of a
+ * step, or estimates that overflowed within it) gives u_safe, f-hat = x-hat = u_i = J = 0 and
  * _STATE_INVALID until zones_reset(). Units: y, y_ref and f-hat in output units, u in input units.
  */
 #ifndef ZONES_H
@@ -107,7 +109,9 @@ void zones_init(zones_state_t *s);
  * input now applied (input units). Each partial model is put at its equilibrium under u_applied,
  * f-hat takes the rest of y_meas, the controller with the largest activation is applied and the
  * integrators are set so that every law gives u_applied: the next zones_step() gives u_applied plus
- * one sample of integral action (k_e T (y_c - y~)). The compensation mode is kept. */
+ * one sample of integral action (k_e T (y_c - y~)). The compensation mode is kept. u_applied is
+ * taken within [u_min, u_max]; a y_meas that is not a valid reading (NaN, infinite, beyond the input
+ * limit) or a NaN or infinite u_applied leaves the state STATE_INVALID until a valid _reset(). */
 void zones_reset(zones_state_t *s, zones_real_t y_meas, zones_real_t u_applied);
 
 /* One sample of manual mode, instead of zones_step(), while the operator (or an override, or an
@@ -117,7 +121,8 @@ void zones_reset(zones_state_t *s, zones_real_t y_meas, zones_real_t u_applied);
  * (with the integral increment of the last valid reference y_c, which the detector and the criteria
  * see too): the first zones_step() after it gives u_applied but for one sample's change of
  * x-hat and y~ (bumpless return to automatic). Sensor loss is handled as in zones_step(); a
- * u_applied that is NaN or infinite is taken as u(k-1). Nothing is output: a latched
+ * u_applied that is NaN or infinite is taken as u(k-1), one beyond a limit as that limit.
+ * Nothing is output: a latched
  * ZONES_STATUS_SENSOR_LOST or _STATE_INVALID shows in the next zones_step(). */
 void zones_track(zones_state_t *s, zones_real_t y_meas, zones_real_t u_applied);
 
