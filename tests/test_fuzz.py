@@ -144,50 +144,55 @@ def test_long_runs_at_the_input_limit_stay_finite(harnesses, combo):
             assert res.returncode == 0, (res.stdout + res.stderr)[-2000:]
 
 
-def test_fuzz_harness_can_fail(designs, tmp_path):
-    """A harness whose controller lets NaN through must fail: the check is real."""
+def _mutant_harness(d, tmp_path: Path, mutate) -> Path:
+    """The fuzz harness of ``d`` (double) linked with its C changed by ``mutate(text) -> text`` (a bug)."""
     require_tool("gcc")
-    d = designs["numerical"]
     files = render(d)
-    files["numerical.c"] = files["numerical.c"].replace("out->u = u;", "out->u = u / (y_meas - y_meas);")
+    name = d.spec.name
+    c = mutate(files[f"{name}.c"])
+    assert c != files[f"{name}.c"], "the mutation did not apply"
+    files[f"{name}.c"] = c
     for fname, text in files.items():
         (tmp_path / fname).write_text(text)
     (tmp_path / "fuzz_main.c").write_text(environment().get_template("fuzz_main.c.j2").render(context(d)))
-    res = subprocess.run(["gcc", "-std=c99", "-O1", "fuzz_main.c", "numerical.c", "-o", "fuzz", "-lm"],
+    res = subprocess.run(["gcc", "-std=c99", "-O1", "fuzz_main.c", f"{name}.c", "-o", "fuzz", "-lm"],
                          cwd=tmp_path, capture_output=True, text=True)
     assert res.returncode == 0, res.stderr
-    assert _run(tmp_path / "fuzz", steps([[0.1, 0.2]]), "double").returncode == 2
+    return tmp_path / "fuzz"
 
 
-@pytest.mark.parametrize("bug", ["reset leaves NaN", "state check blind", "mode check"])
+def test_fuzz_harness_can_fail(designs, tmp_path):
+    """A harness whose controller lets NaN through must fail: the check is real."""
+    exe = _mutant_harness(designs["numerical"], tmp_path,
+                          lambda c: c.replace("out->u = u;", "out->u = u / (y_meas - y_meas);"))
+    assert _run(exe, steps([[0.1, 0.2]]), "double").returncode == 2
+
+
+def _blind(c: str) -> str:
+    """No state check at the start of a step, none of the outputs at its end."""
+    c = c.replace("    return ((numerical_reals_finite(s->z,", "    return 1 || ((numerical_reals_finite(s->z,")
+    for checked in ("xhat, NUMERICAL_NX", "out->u_i, NUMERICAL_NM", "out->J, NUMERICAL_NM"):
+        c = c.replace(f"(numerical_reals_finite({checked}) == 0)", "(0 != 0)")
+    return c
+
+
+BUGS = {  # the bug, and calls that show it
+    "reset leaves NaN": (lambda c: c.replace("    s->ref_prev = y_meas;\n    if (valid == 0) {",
+                                             "    s->ref_prev = y_meas / (u_applied - u_applied);\n    if (valid == 0) {"),
+                         [(STEP, 0.1, 0.2), (RESET, 0.1, 0.0)]),
+    "state check blind": (_blind, [(STEP, 0.1, 0.2), (CORRUPT, float("nan"), 0.0), (STEP, 0.1, 0.2)]),
+    "mode check": (lambda c: c.replace("        result = -1;\n", "        s->compensation = mode;\n"),
+                   [(SET_COMPENSATION, 7.0, 0.0)]),
+}
+
+
+@pytest.mark.parametrize("bug", sorted(BUGS))
 def test_fuzz_invariants_can_fail(designs, tmp_path, bug):
     """Each invariant of the harness catches its bug: a reset that leaves a NaN behind, a controller
     without its state checks (a corrupted z), a set_compensation that accepts any mode."""
-    require_tool("gcc")
-    d = designs["numerical"]
-    files = render(d)
-    c = files["numerical.c"]
-    if bug == "reset leaves NaN":
-        c = c.replace("    s->ref_prev = y_meas;\n    if (valid == 0) {",
-                      "    s->ref_prev = y_meas / (u_applied - u_applied);\n    if (valid == 0) {")
-        calls = [(STEP, 0.1, 0.2), (RESET, 0.1, 0.0)]
-    elif bug == "state check blind":
-        c = c.replace("    return ((numerical_reals_finite(s->z,", "    return 1 || ((numerical_reals_finite(s->z,")
-        for checked in ("xhat, NUMERICAL_NX", "out->u_i, NUMERICAL_NM", "out->J, NUMERICAL_NM"):  # the end check
-            c = c.replace(f"(numerical_reals_finite({checked}) == 0)", "(0 != 0)")
-        calls = [(STEP, 0.1, 0.2), (CORRUPT, float("nan"), 0.0), (STEP, 0.1, 0.2)]
-    else:
-        c = c.replace("        result = -1;\n", "        s->compensation = mode;\n")
-        calls = [(SET_COMPENSATION, 7.0, 0.0)]
-    assert c != files["numerical.c"]
-    files["numerical.c"] = c
-    for fname, text in files.items():
-        (tmp_path / fname).write_text(text)
-    (tmp_path / "fuzz_main.c").write_text(environment().get_template("fuzz_main.c.j2").render(context(d)))
-    res = subprocess.run(["gcc", "-std=c99", "-O1", "fuzz_main.c", "numerical.c", "-o", "fuzz", "-lm"],
-                         cwd=tmp_path, capture_output=True, text=True)
-    assert res.returncode == 0, res.stderr
-    ok = _run(tmp_path / "fuzz", np.array([(STEP, 0.1, 0.2)] * 3), "double")
+    mutate, calls = BUGS[bug]
+    exe = _mutant_harness(designs["numerical"], tmp_path, mutate)
+    ok = _run(exe, np.array([(STEP, 0.1, 0.2)] * 3), "double")
     assert ok.returncode == 0, ok.stdout
-    bad = _run(tmp_path / "fuzz", np.array(calls, dtype=float), "double")
+    bad = _run(exe, np.array(calls, dtype=float), "double")
     assert bad.returncode == 2 and bad.stdout.startswith(b"bad "), bad.stdout
