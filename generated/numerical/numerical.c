@@ -279,9 +279,12 @@ void numerical_reset(numerical_state_t *s, numerical_real_t y_meas, numerical_re
     uint32_t i;
     /* u_applied within the declared input range [u_min, u_max]; a NaN or infinite one, or a y_meas
      * that is not a valid reading, leaves the state invalid (STATE_INVALID until a valid _reset()) */
-    const int32_t valid = ((fabs(y_meas) <= NUMERICAL_INPUT_LIMIT) && (fabs(u_applied) <= NUMERICAL_REAL_MAX)) ? 1 : 0;
+    int32_t valid = 0;
     const numerical_real_t u0 = fmin(fmax(u_applied, NUMERICAL_U_MIN), NUMERICAL_U_MAX);
 
+    if ((fabs(y_meas) <= NUMERICAL_INPUT_LIMIT) && (fabs(u_applied) <= NUMERICAL_REAL_MAX)) {
+        valid = 1;
+    }
     numerical_start(s);
     s->compensation = compensation;
     s->z[0] = NUMERICAL_XEQ0[0] * u0;

@@ -297,9 +297,12 @@ void reactor_reset(reactor_state_t *s, reactor_real_t y_meas, reactor_real_t u_a
     uint32_t i;
     /* u_applied within the declared input range [u_min, u_max]; a NaN or infinite one, or a y_meas
      * that is not a valid reading, leaves the state invalid (STATE_INVALID until a valid _reset()) */
-    const int32_t valid = ((fabs(y_meas) <= REACTOR_INPUT_LIMIT) && (fabs(u_applied) <= REACTOR_REAL_MAX)) ? 1 : 0;
+    int32_t valid = 0;
     const reactor_real_t u0 = fmin(fmax(u_applied, REACTOR_U_MIN), REACTOR_U_MAX);
 
+    if ((fabs(y_meas) <= REACTOR_INPUT_LIMIT) && (fabs(u_applied) <= REACTOR_REAL_MAX)) {
+        valid = 1;
+    }
     reactor_start(s);
     s->compensation = compensation;
     s->z[0] = REACTOR_XEQ0[0] * u0;

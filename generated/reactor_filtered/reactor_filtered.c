@@ -372,9 +372,12 @@ void reactor_filtered_reset(reactor_filtered_state_t *s, reactor_filtered_real_t
     uint32_t i;
     /* u_applied within the declared input range [u_min, u_max]; a NaN or infinite one, or a y_meas
      * that is not a valid reading, leaves the state invalid (STATE_INVALID until a valid _reset()) */
-    const int32_t valid = ((fabs(y_meas) <= REACTOR_FILTERED_INPUT_LIMIT) && (fabs(u_applied) <= REACTOR_FILTERED_REAL_MAX)) ? 1 : 0;
+    int32_t valid = 0;
     const reactor_filtered_real_t u0 = fmin(fmax(u_applied, REACTOR_FILTERED_U_MIN), REACTOR_FILTERED_U_MAX);
 
+    if ((fabs(y_meas) <= REACTOR_FILTERED_INPUT_LIMIT) && (fabs(u_applied) <= REACTOR_FILTERED_REAL_MAX)) {
+        valid = 1;
+    }
     reactor_filtered_start(s);
     s->compensation = compensation;
     s->z[0] = REACTOR_FILTERED_XEQ0[0] * u0;

@@ -378,9 +378,12 @@ void tank_reset(tank_state_t *s, tank_real_t y_meas, tank_real_t u_applied)
     uint32_t i;
     /* u_applied within the declared input range [u_min, u_max]; a NaN or infinite one, or a y_meas
      * that is not a valid reading, leaves the state invalid (STATE_INVALID until a valid _reset()) */
-    const int32_t valid = ((fabs(y_meas) <= TANK_INPUT_LIMIT) && (fabs(u_applied) <= TANK_REAL_MAX)) ? 1 : 0;
+    int32_t valid = 0;
     const tank_real_t u0 = fmin(fmax(u_applied, TANK_U_MIN), TANK_U_MAX);
 
+    if ((fabs(y_meas) <= TANK_INPUT_LIMIT) && (fabs(u_applied) <= TANK_REAL_MAX)) {
+        valid = 1;
+    }
     tank_start(s);
     s->compensation = compensation;
     s->z[0] = TANK_XEQ0[0] * u0;

@@ -386,9 +386,12 @@ void tanks_reset(tanks_state_t *s, tanks_real_t y_meas, tanks_real_t u_applied)
     uint32_t i;
     /* u_applied within the declared input range [u_min, u_max]; a NaN or infinite one, or a y_meas
      * that is not a valid reading, leaves the state invalid (STATE_INVALID until a valid _reset()) */
-    const int32_t valid = ((fabs(y_meas) <= TANKS_INPUT_LIMIT) && (fabs(u_applied) <= TANKS_REAL_MAX)) ? 1 : 0;
+    int32_t valid = 0;
     const tanks_real_t u0 = fmin(fmax(u_applied, TANKS_U_MIN), TANKS_U_MAX);
 
+    if ((fabs(y_meas) <= TANKS_INPUT_LIMIT) && (fabs(u_applied) <= TANKS_REAL_MAX)) {
+        valid = 1;
+    }
     tanks_start(s);
     s->compensation = compensation;
     s->z[0] = (TANKS_XEQ0[0] * u0) + TANKS_XOFF0[0];

@@ -293,9 +293,12 @@ void zones_reset(zones_state_t *s, zones_real_t y_meas, zones_real_t u_applied)
     uint32_t i;
     /* u_applied within the declared input range [u_min, u_max]; a NaN or infinite one, or a y_meas
      * that is not a valid reading, leaves the state invalid (STATE_INVALID until a valid _reset()) */
-    const int32_t valid = ((fabs(y_meas) <= ZONES_INPUT_LIMIT) && (fabs(u_applied) <= ZONES_REAL_MAX)) ? 1 : 0;
+    int32_t valid = 0;
     const zones_real_t u0 = fmin(fmax(u_applied, ZONES_U_MIN), ZONES_U_MAX);
 
+    if ((fabs(y_meas) <= ZONES_INPUT_LIMIT) && (fabs(u_applied) <= ZONES_REAL_MAX)) {
+        valid = 1;
+    }
     zones_start(s);
     s->compensation = compensation;
     s->z[0] = ZONES_XEQ0[0] * u0;
