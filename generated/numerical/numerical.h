@@ -18,7 +18,7 @@
  * and 2 exponentials). Manual mode: numerical_track() instead of _step().
  * Memory: sizeof(numerical_state_t) = 240 B, sizeof(numerical_out_t) = 112 B (double, no padding:
  * the same on the host and on the Cortex-M4F); no .data, no .bss.
- * Cortex-M4F (make firmware, -O2, hard float, this spec): flash 5472 B, stack of numerical_step()
+ * Cortex-M4F (make firmware, -O2, hard float, this spec): flash 5480 B, stack of numerical_step()
  * 384 B; 14261 instructions per step on the Cortex-M4 (mean over the PIL runs under
  * QEMU -icount, the longest step 14560), 856 on the host (x86-64).
  * Sensor loss: a NaN, infinite or out-of-range y_meas sets NUMERICAL_STATUS_INPUT_INVALID and

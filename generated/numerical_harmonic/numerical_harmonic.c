@@ -69,12 +69,13 @@ static const uint32_t NUMERICAL_HARMONIC_MAX_HOLD = 50u;                        
 static const uint32_t NUMERICAL_HARMONIC_RECOVER = 27u;                                  /* samples of ESTIMATE_INVALID after the sensor is back */
 static const numerical_harmonic_real_t NUMERICAL_HARMONIC_REAL_MAX = DBL_MAX;            /* the largest finite value */
 /* Fault detector (docs/method.md, "Detection-gated compensation"), calibrated by mmdesign design */
-static const numerical_harmonic_real_t NUMERICAL_HARMONIC_DET_LAMBDA = 0.02;             /* baseline forgetting */
-static const numerical_harmonic_real_t NUMERICAL_HARMONIC_DET_NU = 0.02893219383919652;  /* CUSUM drift, output units */
-static const numerical_harmonic_real_t NUMERICAL_HARMONIC_DET_H = 0.04271132838540059;   /* CUSUM threshold, output units */
-static const uint32_t NUMERICAL_HARMONIC_DET_SETTLE = 150u;                              /* samples inhibited after a reference change */
-static const uint32_t NUMERICAL_HARMONIC_DET_REARM = 30u;                                /* samples at the baseline that end a detection */
-static const numerical_harmonic_real_t NUMERICAL_HARMONIC_DET_REF_TOL = 0.0;             /* |y_c(k) - y_c(k-1)| beyond: a reference change, output units */
+static const numerical_harmonic_real_t NUMERICAL_HARMONIC_DET_LAMBDA = 0.02;                  /* baseline forgetting */
+static const numerical_harmonic_real_t NUMERICAL_HARMONIC_DET_NU = 0.02893219383919652;       /* CUSUM drift, output units */
+static const numerical_harmonic_real_t NUMERICAL_HARMONIC_DET_H = 0.04271132838540059;        /* CUSUM threshold, output units */
+static const uint32_t NUMERICAL_HARMONIC_DET_SETTLE = 150u;                                   /* samples inhibited after a reference change */
+static const uint32_t NUMERICAL_HARMONIC_DET_REARM = 30u;                                     /* samples at the baseline that end a detection */
+static const numerical_harmonic_real_t NUMERICAL_HARMONIC_DET_REF_TOL = 0.0;                  /* |y_c(k) - y_c(k-1)| beyond: a reference change, output units */
+static const numerical_harmonic_real_t NUMERICAL_HARMONIC_DET_REF_RES = 9.5367431640625e-07;  /* plus this fraction of |y_c| (2^-20: 8 float ulps) */
 
 /* ---------------------------------------------------------------- helpers */
 
@@ -196,7 +197,7 @@ static numerical_harmonic_real_t numerical_harmonic_detector(numerical_harmonic_
     int32_t armed;
 
     (void)y_meas;  /* fixed arming: the measurement is not used */
-    if (fabs(y_ref - s->det_y_ref) > NUMERICAL_HARMONIC_DET_REF_TOL) {
+    if (fabs(y_ref - s->det_y_ref) > (NUMERICAL_HARMONIC_DET_REF_TOL + (NUMERICAL_HARMONIC_DET_REF_RES * fmax(fabs(y_ref), fabs(s->det_y_ref))))) {
         s->det_since = 0u;
     } else if (s->det_since < NUMERICAL_HARMONIC_DET_SETTLE) {
         s->det_since = s->det_since + 1u;
@@ -250,31 +251,53 @@ static numerical_harmonic_real_t numerical_harmonic_detector(numerical_harmonic_
     return correction;
 }
 
+/* 1 if the count reals at v are finite (|v| <= the largest finite double; false for NaN). */
+static int32_t numerical_harmonic_reals_finite(const numerical_harmonic_real_t *v, uint32_t count)
+{
+    int32_t ok = 1;
+    uint32_t i;
+
+    for (i = 0u; i < count; ++i) {
+        if (!(fabs(v[i]) <= NUMERICAL_HARMONIC_REAL_MAX)) {
+            ok = 0;
+        }
+    }
+    return ok;
+}
+
 /* 1 if every real of the state is finite (|v| <= the largest finite double; false for NaN). */
 static int32_t numerical_harmonic_state_finite(const numerical_harmonic_state_t *s)
 {
     const numerical_harmonic_real_t scalars[11] = { s->e, s->u_prev, s->f_hat_prev, s->det_b, s->det_bs, s->det_bf,
                                             s->det_gp, s->det_gm, s->det_y_ref, s->det_held, s->ref_prev };
-    int32_t ok = 1;
+
+    return ((numerical_harmonic_reals_finite(s->z, NUMERICAL_HARMONIC_NX) != 0) && (numerical_harmonic_reals_finite(s->e_i, NUMERICAL_HARMONIC_NM) != 0)
+            && (numerical_harmonic_reals_finite(s->S, NUMERICAL_HARMONIC_NM) != 0) && (numerical_harmonic_reals_finite(s->J, NUMERICAL_HARMONIC_NM) != 0)
+            && (numerical_harmonic_reals_finite(s->mu_prev, NUMERICAL_HARMONIC_NM) != 0)
+            && (numerical_harmonic_reals_finite(scalars, 11u) != 0)) ? 1 : 0;
+}
+
+/* The output of a corrupted state (STATE_INVALID, latched until _reset()): u_safe; no estimate of
+ * it reaches the caller (f-hat, x-hat, u_i and J are 0). The state is left as found (e_i included):
+ * _reset() rebuilds all of it from y and u. */
+static void numerical_harmonic_invalid(numerical_harmonic_state_t *s, numerical_harmonic_out_t *out)
+{
     uint32_t i;
 
+    s->state_invalid = 1;
+    out->u = NUMERICAL_HARMONIC_U_SAFE;
+    out->f_hat = NUMERICAL_HARMONIC_ZERO;
+    out->active = ((s->active_prev >= 0) && (s->active_prev < (int32_t)NUMERICAL_HARMONIC_NM)) ? s->active_prev : 0;
+    out->status = NUMERICAL_HARMONIC_STATUS_STATE_INVALID;
+    out->detected = s->detected;
     for (i = 0u; i < NUMERICAL_HARMONIC_NX; ++i) {
-        if (!(fabs(s->z[i]) <= NUMERICAL_HARMONIC_REAL_MAX)) {
-            ok = 0;
-        }
+        out->xhat[i] = NUMERICAL_HARMONIC_ZERO;
     }
     for (i = 0u; i < NUMERICAL_HARMONIC_NM; ++i) {
-        if (!(fabs(s->S[i]) <= NUMERICAL_HARMONIC_REAL_MAX) || !(fabs(s->J[i]) <= NUMERICAL_HARMONIC_REAL_MAX)
-            || !(fabs(s->mu_prev[i]) <= NUMERICAL_HARMONIC_REAL_MAX) || !(fabs(s->e_i[i]) <= NUMERICAL_HARMONIC_REAL_MAX)) {
-            ok = 0;
-        }
+        out->u_i[i] = NUMERICAL_HARMONIC_ZERO;
+        out->J[i] = NUMERICAL_HARMONIC_ZERO;
     }
-    for (i = 0u; i < 11u; ++i) {
-        if (!(fabs(scalars[i]) <= NUMERICAL_HARMONIC_REAL_MAX)) {
-            ok = 0;
-        }
-    }
-    return ok;
+    out->reserved = 0;
 }
 
 /* ---------------------------------------------------------------- API */
@@ -340,17 +363,24 @@ void numerical_harmonic_reset(numerical_harmonic_state_t *s, numerical_harmonic_
     int32_t compensation = s->compensation;
     int32_t a = 0;
     uint32_t i;
+    /* u_applied within the declared input range [u_min, u_max]; a NaN or infinite one, or a y_meas
+     * that is not a valid reading, leaves the state invalid (STATE_INVALID until a valid _reset()) */
+    int32_t valid = 0;
+    const numerical_harmonic_real_t u0 = fmin(fmax(u_applied, NUMERICAL_HARMONIC_U_MIN), NUMERICAL_HARMONIC_U_MAX);
 
+    if ((fabs(y_meas) <= NUMERICAL_HARMONIC_INPUT_LIMIT) && (fabs(u_applied) <= NUMERICAL_HARMONIC_REAL_MAX)) {
+        valid = 1;
+    }
     numerical_harmonic_start(s);
     s->compensation = compensation;
-    s->z[0] = NUMERICAL_HARMONIC_XEQ0[0] * u_applied;
-    s->z[1] = NUMERICAL_HARMONIC_XEQ0[1] * u_applied;
-    s->z[2] = NUMERICAL_HARMONIC_XEQ1[0] * u_applied;
-    s->z[3] = NUMERICAL_HARMONIC_XEQ1[1] * u_applied;
-    s->z[4] = NUMERICAL_HARMONIC_XEQ1[2] * u_applied;
+    s->z[0] = NUMERICAL_HARMONIC_XEQ0[0] * u0;
+    s->z[1] = NUMERICAL_HARMONIC_XEQ0[1] * u0;
+    s->z[2] = NUMERICAL_HARMONIC_XEQ1[0] * u0;
+    s->z[3] = NUMERICAL_HARMONIC_XEQ1[1] * u0;
+    s->z[4] = NUMERICAL_HARMONIC_XEQ1[2] * u0;
     s->z[5] = NUMERICAL_HARMONIC_ZERO;
-    numerical_harmonic_activations(u_applied, s->mu_prev);
-    numerical_harmonic_blocks(s->z, u_applied, w, c, cw);
+    numerical_harmonic_activations(u0, s->mu_prev);
+    numerical_harmonic_blocks(s->z, u0, w, c, cw);
     for (i = 0u; i < NUMERICAL_HARMONIC_NM; ++i) {
         y_model = y_model + (s->mu_prev[i] * c[i]);
         s->J[i] = NUMERICAL_HARMONIC_ONE - s->mu_prev[i];
@@ -366,10 +396,10 @@ void numerical_harmonic_reset(numerical_harmonic_state_t *s, numerical_harmonic_
     }
     numerical_harmonic_laws(s->z, s->e_i, u_i);  /* e_i = 0 after _start(): u_i = -k_xi x_i */
     for (i = 0u; i < NUMERICAL_HARMONIC_NM; ++i) {
-        s->e_i[i] = -(u_applied - u_i[i]) / NUMERICAL_HARMONIC_KE[i];
+        s->e_i[i] = -(u0 - u_i[i]) / NUMERICAL_HARMONIC_KE[i];
     }
     s->e = s->e_i[a];
-    s->u_prev = u_applied;
+    s->u_prev = u0;
     s->f_hat_prev = f0;
     s->active_prev = a;
     s->det_b = f0;
@@ -377,6 +407,9 @@ void numerical_harmonic_reset(numerical_harmonic_state_t *s, numerical_harmonic_
     s->det_bf = f0;
     s->det_y_ref = y_meas;
     s->ref_prev = y_meas;
+    if (valid == 0) {
+        s->state_invalid = 1;
+    }
 }
 
 /* Compensation mode from the next sample on (see numerical_harmonic.h): 0, or -1 and the mode unchanged for
@@ -430,21 +463,10 @@ static void numerical_harmonic_sample(numerical_harmonic_state_t *s, numerical_h
     uint32_t i;
 
     /* 0. Guard (docs/firmware.md, "Sensor loss and state integrity"). A state that is not finite
-     * (corrupted memory), now or since the last _reset(): u_safe and STATE_INVALID, latched. */
+     * (corrupted memory), now or since the last _reset(): u_safe and STATE_INVALID, latched (and
+     * at the end of the sample, if this sample's arithmetic overflowed). */
     if ((s->state_invalid != 0) || (numerical_harmonic_state_finite(s) == 0)) {
-        s->state_invalid = 1;
-        out->u = NUMERICAL_HARMONIC_U_SAFE;
-        out->f_hat = s->f_hat_prev;
-        out->active = s->active_prev;
-        out->status = NUMERICAL_HARMONIC_STATUS_STATE_INVALID;
-        out->detected = s->detected;
-        for (i = 0u; i < NUMERICAL_HARMONIC_NX; ++i) {
-            xhat[i] = s->z[i];
-        }
-        for (i = 0u; i < NUMERICAL_HARMONIC_NM; ++i) {
-            out->u_i[i] = NUMERICAL_HARMONIC_ZERO;
-            out->J[i] = s->J[i];
-        }
+        numerical_harmonic_invalid(s, out);
         return;
     }
     /* An invalid reading (NaN, infinite, or beyond the input limit, where the observer could
@@ -461,7 +483,7 @@ static void numerical_harmonic_sample(numerical_harmonic_state_t *s, numerical_h
     yc = s->ref_prev;
     if (manual != 0) {
         if (fabs(second) <= NUMERICAL_HARMONIC_REAL_MAX) {
-            u_man = second;
+            u_man = fmin(fmax(second, NUMERICAL_HARMONIC_U_MIN), NUMERICAL_HARMONIC_U_MAX);  /* the declared input range */
             second_ok = 1;
         }
     } else if (fabs(second) <= NUMERICAL_HARMONIC_INPUT_LIMIT) {
@@ -655,6 +677,13 @@ static void numerical_harmonic_sample(numerical_harmonic_state_t *s, numerical_h
     }
     out->detected = s->detected;
     out->reserved = 0;
+    /* 9. Estimates that overflowed in this sample (finite but huge values, e.g. a corrupted z): u_safe
+     * and STATE_INVALID now, not one sample later, and no infinite estimate output. (A state that
+     * overflowed behind finite outputs is caught by the next sample's guard.) */
+    if ((numerical_harmonic_reals_finite(xhat, NUMERICAL_HARMONIC_NX) == 0) || (numerical_harmonic_reals_finite(out->u_i, NUMERICAL_HARMONIC_NM) == 0)
+        || (numerical_harmonic_reals_finite(out->J, NUMERICAL_HARMONIC_NM) == 0)) {
+        numerical_harmonic_invalid(s, out);
+    }
 }
 
 /* One sample k of automatic operation (see numerical_harmonic.h): y_meas = y(k), y_ref = y_c(k) in output units;

@@ -18,11 +18,14 @@
  * and 2 exponentials). Manual mode: numerical_harmonic_track() instead of _step().
  * Memory: sizeof(numerical_harmonic_state_t) = 256 B, sizeof(numerical_harmonic_out_t) = 128 B (double, no padding:
  * the same on the host and on the Cortex-M4F); no .data, no .bss.
- * Stack and instruction figures: not measured for this spec (make firmware, then make generate).
+ * Cortex-M4F (make firmware, -O2, hard float, this spec): flash 6592 B, stack of numerical_harmonic_step()
+ * 384 B; 16567 instructions per step on the Cortex-M4 (mean over the PIL runs under
+ * QEMU -icount, the longest step 17240), 940 on the host (x86-64).
  * Sensor loss: a NaN, infinite or out-of-range y_meas sets NUMERICAL_HARMONIC_STATUS_INPUT_INVALID and
  * _ESTIMATE_INVALID; the control runs on the observer's prediction of y. After 50 invalid
  * samples in a row u = u_safe = 0 and _SENSOR_LOST latches: once the sensor reads
- * again, call numerical_harmonic_reset(s, y, u applied) to resume. A non-finite state gives u_safe and
+ * again, call numerical_harmonic_reset(s, y, u applied) to resume. A non-finite state (at the start of a
+ * step, or estimates that overflowed within it) gives u_safe, f-hat = x-hat = u_i = J = 0 and
  * _STATE_INVALID until numerical_harmonic_reset(). Units: y, y_ref and f-hat in output units, u in input units.
  */
 #ifndef NUMERICAL_HARMONIC_H
@@ -106,7 +109,9 @@ void numerical_harmonic_init(numerical_harmonic_state_t *s);
  * input now applied (input units). Each partial model is put at its equilibrium under u_applied,
  * f-hat takes the rest of y_meas, the controller with the largest activation is applied and the
  * integrators are set so that every law gives u_applied: the next numerical_harmonic_step() gives u_applied plus
- * one sample of integral action (k_e T (y_c - y~)). The compensation mode is kept. */
+ * one sample of integral action (k_e T (y_c - y~)). The compensation mode is kept. u_applied is
+ * taken within [u_min, u_max]; a y_meas that is not a valid reading (NaN, infinite, beyond the input
+ * limit) or a NaN or infinite u_applied leaves the state STATE_INVALID until a valid _reset(). */
 void numerical_harmonic_reset(numerical_harmonic_state_t *s, numerical_harmonic_real_t y_meas, numerical_harmonic_real_t u_applied);
 
 /* One sample of manual mode, instead of numerical_harmonic_step(), while the operator (or an override, or an
@@ -116,7 +121,8 @@ void numerical_harmonic_reset(numerical_harmonic_state_t *s, numerical_harmonic_
  * (with the integral increment of the last valid reference y_c, which the detector and the criteria
  * see too): the first numerical_harmonic_step() after it gives u_applied but for one sample's change of
  * x-hat and y~ (bumpless return to automatic). Sensor loss is handled as in numerical_harmonic_step(); a
- * u_applied that is NaN or infinite is taken as u(k-1). Nothing is output: a latched
+ * u_applied that is NaN or infinite is taken as u(k-1), one beyond a limit as that limit.
+ * Nothing is output: a latched
  * NUMERICAL_HARMONIC_STATUS_SENSOR_LOST or _STATE_INVALID shows in the next numerical_harmonic_step(). */
 void numerical_harmonic_track(numerical_harmonic_state_t *s, numerical_harmonic_real_t y_meas, numerical_harmonic_real_t u_applied);
 

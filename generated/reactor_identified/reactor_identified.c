@@ -91,6 +91,7 @@ static const reactor_identified_real_t REACTOR_IDENTIFIED_DET_ARM_BOUND = 0.0455
 static const reactor_identified_real_t REACTOR_IDENTIFIED_DET_ARM_LAMBDA = 0.1;                 /* forgetting of the settling filters */
 static const uint32_t REACTOR_IDENTIFIED_DET_REARM = 30u;                                       /* samples at the baseline that end a detection */
 static const reactor_identified_real_t REACTOR_IDENTIFIED_DET_REF_TOL = 0.01;                   /* |y_c(k) - y_c(k-1)| beyond: a reference change, K */
+static const reactor_identified_real_t REACTOR_IDENTIFIED_DET_REF_RES = 9.5367431640625e-07;    /* plus this fraction of |y_c| (2^-20: 8 float ulps) */
 
 /* ---------------------------------------------------------------- helpers */
 
@@ -228,7 +229,7 @@ static reactor_identified_real_t reactor_identified_detector(reactor_identified_
     if (fabs(s->det_my) <= REACTOR_IDENTIFIED_DET_ARM_BOUND) {
         settled = 1;
     }
-    if (fabs(y_ref - s->det_y_ref) > REACTOR_IDENTIFIED_DET_REF_TOL) {
+    if (fabs(y_ref - s->det_y_ref) > (REACTOR_IDENTIFIED_DET_REF_TOL + (REACTOR_IDENTIFIED_DET_REF_RES * fmax(fabs(y_ref), fabs(s->det_y_ref))))) {
         s->det_since = 0u;
     } else if (s->det_since >= REACTOR_IDENTIFIED_DET_SETTLE) {
         /* armed: latched until the next reference change */
@@ -285,31 +286,54 @@ static reactor_identified_real_t reactor_identified_detector(reactor_identified_
     return correction;
 }
 
-/* 1 if every real of the state is finite (|v| <= the largest finite double; false for NaN). */
-static int32_t reactor_identified_state_finite(const reactor_identified_state_t *s)
+/* 1 if the count reals at v are finite (|v| <= the largest finite double; false for NaN). */
+static int32_t reactor_identified_reals_finite(const reactor_identified_real_t *v, uint32_t count)
 {
-    const reactor_identified_real_t scalars[11] = { s->e, s->u_prev, s->f_hat_prev, s->det_b, s->det_bs, s->det_bf,
-                                            s->det_gp, s->det_gm, s->det_y_ref, s->det_held, s->ref_prev };
     int32_t ok = 1;
     uint32_t i;
 
-    for (i = 0u; i < REACTOR_IDENTIFIED_NX; ++i) {
-        if (!(fabs(s->z[i]) <= REACTOR_IDENTIFIED_REAL_MAX)) {
-            ok = 0;
-        }
-    }
-    for (i = 0u; i < REACTOR_IDENTIFIED_NM; ++i) {
-        if (!(fabs(s->S[i]) <= REACTOR_IDENTIFIED_REAL_MAX) || !(fabs(s->J[i]) <= REACTOR_IDENTIFIED_REAL_MAX)
-            || !(fabs(s->mu_prev[i]) <= REACTOR_IDENTIFIED_REAL_MAX) || !(fabs(s->e_i[i]) <= REACTOR_IDENTIFIED_REAL_MAX)) {
-            ok = 0;
-        }
-    }
-    for (i = 0u; i < 11u; ++i) {
-        if (!(fabs(scalars[i]) <= REACTOR_IDENTIFIED_REAL_MAX)) {
+    for (i = 0u; i < count; ++i) {
+        if (!(fabs(v[i]) <= REACTOR_IDENTIFIED_REAL_MAX)) {
             ok = 0;
         }
     }
     return ok;
+}
+
+/* 1 if every real of the state is finite (|v| <= the largest finite double; false for NaN). */
+static int32_t reactor_identified_state_finite(const reactor_identified_state_t *s)
+{
+    const reactor_identified_real_t scalars[14] = { s->e, s->u_prev, s->f_hat_prev, s->det_b, s->det_bs, s->det_bf,
+                                            s->det_gp, s->det_gm, s->det_y_ref, s->det_held, s->ref_prev,
+                                            s->det_sr, s->det_sy, s->det_my };
+
+    return ((reactor_identified_reals_finite(s->z, REACTOR_IDENTIFIED_NX) != 0) && (reactor_identified_reals_finite(s->e_i, REACTOR_IDENTIFIED_NM) != 0)
+            && (reactor_identified_reals_finite(s->S, REACTOR_IDENTIFIED_NM) != 0) && (reactor_identified_reals_finite(s->J, REACTOR_IDENTIFIED_NM) != 0)
+            && (reactor_identified_reals_finite(s->mu_prev, REACTOR_IDENTIFIED_NM) != 0)
+            && (reactor_identified_reals_finite(scalars, 14u) != 0)) ? 1 : 0;
+}
+
+/* The output of a corrupted state (STATE_INVALID, latched until _reset()): u_safe; no estimate of
+ * it reaches the caller (f-hat, x-hat, u_i and J are 0). The state is left as found (e_i included):
+ * _reset() rebuilds all of it from y and u. */
+static void reactor_identified_invalid(reactor_identified_state_t *s, reactor_identified_out_t *out)
+{
+    uint32_t i;
+
+    s->state_invalid = 1;
+    out->u = REACTOR_IDENTIFIED_U_SAFE;
+    out->f_hat = REACTOR_IDENTIFIED_ZERO;
+    out->active = ((s->active_prev >= 0) && (s->active_prev < (int32_t)REACTOR_IDENTIFIED_NM)) ? s->active_prev : 0;
+    out->status = REACTOR_IDENTIFIED_STATUS_STATE_INVALID;
+    out->detected = s->detected;
+    for (i = 0u; i < REACTOR_IDENTIFIED_NX; ++i) {
+        out->xhat[i] = REACTOR_IDENTIFIED_ZERO;
+    }
+    for (i = 0u; i < REACTOR_IDENTIFIED_NM; ++i) {
+        out->u_i[i] = REACTOR_IDENTIFIED_ZERO;
+        out->J[i] = REACTOR_IDENTIFIED_ZERO;
+    }
+    out->reserved = 0;
 }
 
 /* ---------------------------------------------------------------- API */
@@ -379,18 +403,25 @@ void reactor_identified_reset(reactor_identified_state_t *s, reactor_identified_
     int32_t compensation = s->compensation;
     int32_t a = 0;
     uint32_t i;
+    /* u_applied within the declared input range [u_min, u_max]; a NaN or infinite one, or a y_meas
+     * that is not a valid reading, leaves the state invalid (STATE_INVALID until a valid _reset()) */
+    int32_t valid = 0;
+    const reactor_identified_real_t u0 = fmin(fmax(u_applied, REACTOR_IDENTIFIED_U_MIN), REACTOR_IDENTIFIED_U_MAX);
 
+    if ((fabs(y_meas) <= REACTOR_IDENTIFIED_INPUT_LIMIT) && (fabs(u_applied) <= REACTOR_IDENTIFIED_REAL_MAX)) {
+        valid = 1;
+    }
     reactor_identified_start(s);
     s->compensation = compensation;
-    s->z[0] = (REACTOR_IDENTIFIED_XEQ0[0] * u_applied) + REACTOR_IDENTIFIED_XOFF0[0];
-    s->z[1] = (REACTOR_IDENTIFIED_XEQ0[1] * u_applied) + REACTOR_IDENTIFIED_XOFF0[1];
-    s->z[2] = (REACTOR_IDENTIFIED_XEQ1[0] * u_applied) + REACTOR_IDENTIFIED_XOFF1[0];
-    s->z[3] = (REACTOR_IDENTIFIED_XEQ1[1] * u_applied) + REACTOR_IDENTIFIED_XOFF1[1];
-    s->z[4] = (REACTOR_IDENTIFIED_XEQ2[0] * u_applied) + REACTOR_IDENTIFIED_XOFF2[0];
-    s->z[5] = (REACTOR_IDENTIFIED_XEQ2[1] * u_applied) + REACTOR_IDENTIFIED_XOFF2[1];
+    s->z[0] = (REACTOR_IDENTIFIED_XEQ0[0] * u0) + REACTOR_IDENTIFIED_XOFF0[0];
+    s->z[1] = (REACTOR_IDENTIFIED_XEQ0[1] * u0) + REACTOR_IDENTIFIED_XOFF0[1];
+    s->z[2] = (REACTOR_IDENTIFIED_XEQ1[0] * u0) + REACTOR_IDENTIFIED_XOFF1[0];
+    s->z[3] = (REACTOR_IDENTIFIED_XEQ1[1] * u0) + REACTOR_IDENTIFIED_XOFF1[1];
+    s->z[4] = (REACTOR_IDENTIFIED_XEQ2[0] * u0) + REACTOR_IDENTIFIED_XOFF2[0];
+    s->z[5] = (REACTOR_IDENTIFIED_XEQ2[1] * u0) + REACTOR_IDENTIFIED_XOFF2[1];
     s->z[6] = REACTOR_IDENTIFIED_ZERO;
-    reactor_identified_activations(u_applied, s->mu_prev);
-    reactor_identified_blocks(s->z, u_applied, w, c, cw);
+    reactor_identified_activations(u0, s->mu_prev);
+    reactor_identified_blocks(s->z, u0, w, c, cw);
     for (i = 0u; i < REACTOR_IDENTIFIED_NM; ++i) {
         y_model = y_model + (s->mu_prev[i] * c[i]);
         s->J[i] = REACTOR_IDENTIFIED_ONE - s->mu_prev[i];
@@ -407,10 +438,10 @@ void reactor_identified_reset(reactor_identified_state_t *s, reactor_identified_
     }
     reactor_identified_laws(s->z, s->e_i, u_i);  /* e_i = 0 after _start(): u_i = -k_xi x_i */
     for (i = 0u; i < REACTOR_IDENTIFIED_NM; ++i) {
-        s->e_i[i] = -(u_applied - u_i[i]) / REACTOR_IDENTIFIED_KE[i];
+        s->e_i[i] = -(u0 - u_i[i]) / REACTOR_IDENTIFIED_KE[i];
     }
     s->e = s->e_i[a];
-    s->u_prev = u_applied;
+    s->u_prev = u0;
     s->f_hat_prev = f0;
     s->active_prev = a;
     s->det_b = f0;
@@ -418,6 +449,9 @@ void reactor_identified_reset(reactor_identified_state_t *s, reactor_identified_
     s->det_bf = f0;
     s->det_y_ref = y_meas;
     s->ref_prev = y_meas;
+    if (valid == 0) {
+        s->state_invalid = 1;
+    }
 }
 
 /* Compensation mode from the next sample on (see reactor_identified.h): 0, or -1 and the mode unchanged for
@@ -471,21 +505,10 @@ static void reactor_identified_sample(reactor_identified_state_t *s, reactor_ide
     uint32_t i;
 
     /* 0. Guard (docs/firmware.md, "Sensor loss and state integrity"). A state that is not finite
-     * (corrupted memory), now or since the last _reset(): u_safe and STATE_INVALID, latched. */
+     * (corrupted memory), now or since the last _reset(): u_safe and STATE_INVALID, latched (and
+     * at the end of the sample, if this sample's arithmetic overflowed). */
     if ((s->state_invalid != 0) || (reactor_identified_state_finite(s) == 0)) {
-        s->state_invalid = 1;
-        out->u = REACTOR_IDENTIFIED_U_SAFE;
-        out->f_hat = s->f_hat_prev;
-        out->active = s->active_prev;
-        out->status = REACTOR_IDENTIFIED_STATUS_STATE_INVALID;
-        out->detected = s->detected;
-        for (i = 0u; i < REACTOR_IDENTIFIED_NX; ++i) {
-            xhat[i] = s->z[i];
-        }
-        for (i = 0u; i < REACTOR_IDENTIFIED_NM; ++i) {
-            out->u_i[i] = REACTOR_IDENTIFIED_ZERO;
-            out->J[i] = s->J[i];
-        }
+        reactor_identified_invalid(s, out);
         return;
     }
     /* An invalid reading (NaN, infinite, or beyond the input limit, where the observer could
@@ -502,7 +525,7 @@ static void reactor_identified_sample(reactor_identified_state_t *s, reactor_ide
     yc = s->ref_prev;
     if (manual != 0) {
         if (fabs(second) <= REACTOR_IDENTIFIED_REAL_MAX) {
-            u_man = second;
+            u_man = fmin(fmax(second, REACTOR_IDENTIFIED_U_MIN), REACTOR_IDENTIFIED_U_MAX);  /* the declared input range */
             second_ok = 1;
         }
     } else if (fabs(second) <= REACTOR_IDENTIFIED_INPUT_LIMIT) {
@@ -702,6 +725,13 @@ static void reactor_identified_sample(reactor_identified_state_t *s, reactor_ide
     }
     out->detected = s->detected;
     out->reserved = 0;
+    /* 9. Estimates that overflowed in this sample (finite but huge values, e.g. a corrupted z): u_safe
+     * and STATE_INVALID now, not one sample later, and no infinite estimate output. (A state that
+     * overflowed behind finite outputs is caught by the next sample's guard.) */
+    if ((reactor_identified_reals_finite(xhat, REACTOR_IDENTIFIED_NX) == 0) || (reactor_identified_reals_finite(out->u_i, REACTOR_IDENTIFIED_NM) == 0)
+        || (reactor_identified_reals_finite(out->J, REACTOR_IDENTIFIED_NM) == 0)) {
+        reactor_identified_invalid(s, out);
+    }
 }
 
 /* One sample k of automatic operation (see reactor_identified.h): y_meas = y(k), y_ref = y_c(k) in K;

@@ -16,13 +16,16 @@
  * from y(k) of the same sample and applied at once (zero-order hold); the design assumes the latency
  * from sampling y(k) to applying u(k) is small next to T (a step is 83 arithmetic operations
  * and 3 exponentials). Manual mode: reactor_identified_track() instead of _step().
- * Memory: sizeof(reactor_identified_state_t) = 280 B, sizeof(reactor_identified_out_t) = 136 B (double, no padding:
+ * Memory: sizeof(reactor_identified_state_t) = 304 B, sizeof(reactor_identified_out_t) = 136 B (double, no padding:
  * the same on the host and on the Cortex-M4F); no .data, no .bss.
- * Stack and instruction figures: not measured for this spec (make firmware, then make generate).
+ * Cortex-M4F (make firmware, -O2, hard float, this spec): flash 7348 B, stack of reactor_identified_step()
+ * 496 B; 21171 instructions per step on the Cortex-M4 (mean over the PIL runs under
+ * QEMU -icount, the longest step 21720), 1170 on the host (x86-64).
  * Sensor loss: a NaN, infinite or out-of-range y_meas sets REACTOR_IDENTIFIED_STATUS_INPUT_INVALID and
  * _ESTIMATE_INVALID; the control runs on the observer's prediction of y. After 50 invalid
  * samples in a row u = u_safe = 0 W and _SENSOR_LOST latches: once the sensor reads
- * again, call reactor_identified_reset(s, y, u applied) to resume. A non-finite state gives u_safe and
+ * again, call reactor_identified_reset(s, y, u applied) to resume. A non-finite state (at the start of a
+ * step, or estimates that overflowed within it) gives u_safe, f-hat = x-hat = u_i = J = 0 and
  * _STATE_INVALID until reactor_identified_reset(). Units: y, y_ref and f-hat in K, u in W.
  */
 #ifndef REACTOR_IDENTIFIED_H
@@ -109,7 +112,9 @@ void reactor_identified_init(reactor_identified_state_t *s);
  * input now applied (W). Each partial model is put at its equilibrium under u_applied,
  * f-hat takes the rest of y_meas, the controller with the largest activation is applied and the
  * integrators are set so that every law gives u_applied: the next reactor_identified_step() gives u_applied plus
- * one sample of integral action (k_e T (y_c - y~)). The compensation mode is kept. */
+ * one sample of integral action (k_e T (y_c - y~)). The compensation mode is kept. u_applied is
+ * taken within [u_min, u_max]; a y_meas that is not a valid reading (NaN, infinite, beyond the input
+ * limit) or a NaN or infinite u_applied leaves the state STATE_INVALID until a valid _reset(). */
 void reactor_identified_reset(reactor_identified_state_t *s, reactor_identified_real_t y_meas, reactor_identified_real_t u_applied);
 
 /* One sample of manual mode, instead of reactor_identified_step(), while the operator (or an override, or an
@@ -119,7 +124,8 @@ void reactor_identified_reset(reactor_identified_state_t *s, reactor_identified_
  * (with the integral increment of the last valid reference y_c, which the detector and the criteria
  * see too): the first reactor_identified_step() after it gives u_applied but for one sample's change of
  * x-hat and y~ (bumpless return to automatic). Sensor loss is handled as in reactor_identified_step(); a
- * u_applied that is NaN or infinite is taken as u(k-1). Nothing is output: a latched
+ * u_applied that is NaN or infinite is taken as u(k-1), one beyond a limit as that limit.
+ * Nothing is output: a latched
  * REACTOR_IDENTIFIED_STATUS_SENSOR_LOST or _STATE_INVALID shows in the next reactor_identified_step(). */
 void reactor_identified_track(reactor_identified_state_t *s, reactor_identified_real_t y_meas, reactor_identified_real_t u_applied);
 

@@ -18,7 +18,7 @@
  * and 3 exponentials). Manual mode: reactor_linearized_track() instead of _step().
  * Memory: sizeof(reactor_linearized_state_t) = 304 B, sizeof(reactor_linearized_out_t) = 136 B (double, no padding:
  * the same on the host and on the Cortex-M4F); no .data, no .bss.
- * Cortex-M4F (make firmware, -O2, hard float, this spec): flash 7548 B, stack of reactor_linearized_step()
+ * Cortex-M4F (make firmware, -O2, hard float, this spec): flash 7552 B, stack of reactor_linearized_step()
  * 496 B; 21470 instructions per step on the Cortex-M4 (mean over the PIL runs under
  * QEMU -icount, the longest step 22120), 1183 on the host (x86-64).
  * Sensor loss: a NaN, infinite or out-of-range y_meas sets REACTOR_LINEARIZED_STATUS_INPUT_INVALID and

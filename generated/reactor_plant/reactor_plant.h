@@ -18,7 +18,7 @@
  * and 3 exponentials). Manual mode: reactor_plant_track() instead of _step().
  * Memory: sizeof(reactor_plant_state_t) = 296 B, sizeof(reactor_plant_out_t) = 128 B (double, no padding:
  * the same on the host and on the Cortex-M4F); no .data, no .bss.
- * Cortex-M4F (make firmware, -O2, hard float, this spec): flash 6848 B, stack of reactor_plant_step()
+ * Cortex-M4F (make firmware, -O2, hard float, this spec): flash 6840 B, stack of reactor_plant_step()
  * 496 B; 19863 instructions per step on the Cortex-M4 (mean over the PIL runs under
  * QEMU -icount, the longest step 20680), 1123 on the host (x86-64).
  * Sensor loss: a NaN, infinite or out-of-range y_meas sets REACTOR_PLANT_STATUS_INPUT_INVALID and

@@ -18,7 +18,7 @@
  * and 3 exponentials). Manual mode: tank_track() instead of _step().
  * Memory: sizeof(tank_state_t) = 280 B, sizeof(tank_out_t) = 136 B (double, no padding:
  * the same on the host and on the Cortex-M4F); no .data, no .bss.
- * Cortex-M4F (make firmware, -O2, hard float, this spec): flash 6576 B, stack of tank_step()
+ * Cortex-M4F (make firmware, -O2, hard float, this spec): flash 6584 B, stack of tank_step()
  * 464 B; 20190 instructions per step on the Cortex-M4 (mean over the PIL runs under
  * QEMU -icount, the longest step 20920), 1113 on the host (x86-64).
  * Sensor loss: a NaN, infinite or out-of-range y_meas sets TANK_STATUS_INPUT_INVALID and
