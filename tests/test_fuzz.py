@@ -26,7 +26,7 @@ from .conftest import SHIPPED, require_tool
 pytestmark = pytest.mark.slow  # fuzzes the compiled step
 
 SANITIZE = ["-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-fno-omit-frame-pointer", "-g"]
-FUZZED = SHIPPED + ("reactor_identified",)  # the gated design with the evidence-arming detector
+FUZZED = SHIPPED + ("reactor_identified", "numerical_harmonic")  # gated with evidence arming; oscillator states
 COMBOS = [(n, p) for n in FUZZED for p in ("double", "float")]
 STEP, TRACK, RESET, SET_COMPENSATION, CORRUPT, INIT = range(6)  # the harness's op codes
 
