@@ -1093,8 +1093,10 @@ def _check_stabilisable(ck: Checker, models: tuple[PartialModel, ...], T: float,
                     continue
                 if pbh_unreachable(A, B, lam):
                     z = f"{lam.real:.4g}" if abs(complex(lam).imag) < 1e-12 else f"{complex(lam):.4g}"
+                    dc = ("zero DC gain C_i (I - A_i)^-1 B_i = 0" if integrators == 1 and m.inputs == 1 else
+                          f"a DC gain C_t (I - A_i)^-1 B_i of rank below the {integrators} tracked output(s)")
                     ck.fail(p, f"{m.label(i)}: the augmented pair (A_a{i}, B_a{i}) cannot be stabilised (mode z = {z} "
-                            "is not reachable; at z = 1 this means zero DC gain C_i (I - A_i)^-1 B_i = 0)",
+                            f"is not reachable; at z = 1 this means {dc})",
                             "a stabilisable augmented pair (nonzero DC gain, unstable modes reachable)")
                     break
 

@@ -114,7 +114,8 @@ def test_every_shipped_siso_spec_keeps_its_scalar_types():
     ("magnitude: [0.1, -0.05]", "magnitude: [0.1]", "duo.yaml:24:", "2 magnitudes (one per sensor fault)"),
     ("    B: [[0.5, 0.4], [0.0, 0.6]]", "    B: [[0.5], [0.0]]", "duo.yaml:8:", "the same number of inputs"),
     ("    C: [[1.0, 0.0], [0.5, 1.0]]", "    C: [[1.0, 0.0]]", "duo.yaml:9:", "the same number of outputs"),
-    ("    C: [[1.0, 0.0], [0.5, 1.0]]", "    C: [[1.0, 0.0], [2.0, 0.0]]", "duo.yaml:7:", "cannot be stabilised"),
+    ("    C: [[1.0, 0.0], [0.5, 1.0]]", "    C: [[1.0, 0.0], [2.0, 0.0]]", "duo.yaml:7:",
+     "rank below the 2 tracked output(s)"),
     ("  Q: {state: 1.0, integral: 0.1}", "  Q: {state: 1.0, integral: 0.1}\n  tracked: [1, 0]", "duo.yaml:15:",
      "increasing output indices"),
 ])
