@@ -370,6 +370,15 @@ def compare_to_reference(d: Design, scenario: Scenario, got: Trajectory, precisi
     return compare(py, got, d, tol, tie, signals=PIL_SIGNALS, magnitude=precision == "float")
 
 
+
+def pil_check(d: Design, scenario: Scenario, precision: str, folder: Path,
+              py: Trajectory | None = None) -> tuple[Trajectory, RunCheck]:
+    """Cross-compile the controller of ``d`` in ``precision`` into ``folder``, run ``scenario``'s PIL image
+    under QEMU and compare it with the Python reference (``py``, else simulated here): the printed run and
+    its :class:`RunCheck`."""
+    got = run_pil(pil_elf(d, scenario, cross_object(d, precision, folder)), d, scenario)
+    return got, compare_to_reference(d, scenario, got, precision, py)
+
 # ---------------------------------------------------------------------------------- host builds
 
 

@@ -130,7 +130,5 @@ def test_gated_detector_on_the_cortex_m4f_matches_the_reference(gated_reactor, t
     sc = d.spec.scenario("noisy")
     py = simulate(d, sc, ftc="gated")
     assert py.detected.any()  # the detection path runs on the target
-    co = target.cross_object(d, precision, tmp_path)
-    got = target.run_pil(target.pil_elf(d, sc, co), d, sc)
-    check = target.compare_to_reference(d, sc, got, precision, py)
+    _, check = target.pil_check(d, sc, precision, tmp_path, py)
     assert check.ok, check

@@ -118,15 +118,11 @@ def test_pi_kinds_run_processor_in_the_loop(kinds_of, precision, tmp_path):
     sys.path.insert(0, str(ROOT / "firmware"))
     import target  # firmware/target.py
 
-    from mmdesign.reference import simulate
-
     for kind in ("pimo", "filtered"):
         d = kinds_of("numerical")[kind]
         d = dataclasses.replace(d, spec=dataclasses.replace(d.spec, precision=precision))
         sc = d.spec.scenarios[0]
-        obj = target.cross_object(d, precision, tmp_path / f"{kind}-{precision}")
-        traj = target.run_pil(target.pil_elf(d, sc, obj), d, sc)
-        rc = target.compare_to_reference(d, sc, traj, precision, simulate(d, sc, ftc=target.reference_ftc(d)))
+        traj, rc = target.pil_check(d, sc, precision, tmp_path / f"{kind}-{precision}")
         assert len(traj.u) == sc.steps and rc.ok, f"{kind} {precision}: {[(s.signal, s.relative) for s in rc.signals]}"
 
 

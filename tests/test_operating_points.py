@@ -118,13 +118,9 @@ def test_affine_controller_runs_processor_in_the_loop(affine_design, precision, 
     sys.path.insert(0, str(ROOT / "firmware"))
     import target  # firmware/target.py
 
-    from mmdesign.reference import simulate
-
     d = affine_design
     sc = d.spec.scenarios[0]
-    obj = target.cross_object(d, precision, tmp_path / precision)
-    traj = target.run_pil(target.pil_elf(d, sc, obj), d, sc)
-    rc = target.compare_to_reference(d, sc, traj, precision, simulate(d, sc, ftc=target.reference_ftc(d)))
+    traj, rc = target.pil_check(d, sc, precision, tmp_path / precision)
     assert len(traj.u) == sc.steps and rc.ok, [(s.signal, s.relative) for s in rc.signals]
 
 
