@@ -12,7 +12,7 @@ MIMO_SPECS := specs/mimo/three_tank.yaml
 # The design reports show the Cortex-M4F figures of the last `make firmware` run (docs/firmware.json).
 FIRMWARE_JSON := $(if $(wildcard docs/firmware.json),--firmware docs/firmware.json)
 
-.PHONY: all venv generate test test-fast bench bench-campaign bench-detection observers firmware plots campaign schema clean report-screenshots
+.PHONY: all venv generate test test-fast bench bench-campaign bench-design bench-detection observers firmware plots campaign schema clean report-screenshots
 
 all: generate
 
@@ -95,6 +95,10 @@ observers: $(STAMP)
 ## drawn plants, on the campaign engine, and on the spec's own plant (prints the tables that docs/method.md records)
 bench-detection: $(STAMP)
 	$(PY) bench/detection.py --runs 200 --seed 1 --nominal
+
+## bench-design: only the design time of the shipped examples, SISO and MIMO (a section of docs/benchmarks.md)
+bench-design: $(STAMP)
+	$(PY) bench/run.py --designs-only
 
 ## bench-campaign: only the Monte Carlo campaign's section of docs/benchmarks.md (bench/campaign_bench.py)
 bench-campaign: $(STAMP)

@@ -44,8 +44,10 @@ from bench.synth import synthetic_spec, with_synthesis  # noqa: E402
 
 STEP_SIZES = (2, 4, 8, 16)
 SHIPPED_DESIGNS = (("numerical", ROOT / "specs" / "numerical.yaml"), ("reactor", ROOT / "specs" / "reactor.yaml"),
-                   ("three_tank", ROOT / "specs" / "mimo" / "three_tank.yaml"))
-MIMO_DESIGNS = ("three_tank",)
+                   ("zones", ROOT / "specs" / "zones.yaml"), ("reactor_identified", ROOT / "specs" / "reactor_identified.yaml"),
+                   ("three_tank", ROOT / "specs" / "mimo" / "three_tank.yaml"),
+                   ("reactor2_plant", ROOT / "specs" / "mimo" / "reactor2_plant.yaml"))
+MIMO_DESIGNS = ("three_tank", "reactor2_plant")
 DESIGN_SIZES = (2, 4, 6, 8, 16)
 BASELINE_TIMEOUT_S = 120.0  # the plain formulation from Nm = 8 on
 BASELINE_TIMEOUT_SMALL_S = 300.0  # Nm <= 6 (about 60-110 s expected at Nm = 6)
@@ -181,16 +183,37 @@ def bench_design(smoke: bool, baseline_timeout: float, baseline_timeout_small: f
         rows.append((Nm, base, ours))
         print(f"  design Nm={Nm}: lmi {base.time_text()} {base.memory_text()}, "
               f"lmi_reduced {ours.time_text()} {ours.memory_text()}", flush=True)
-    if not smoke:
-        for name, path in SHIPPED_DESIGNS:
-            base = run_design(str(path), "lmi", baseline_timeout_small)
-            if name in MIMO_DESIGNS:  # issue 19: a MIMO spec has the plain LMIs only
-                ours = DesignRun(str(path), "lmi_reduced", "n/a (MIMO: lmi only)", 0.0, None, None, 0.0)
-            else:
-                ours = run_design(str(path), "lmi_reduced", REDUCED_TIMEOUT_S)
-            rows.append((name, base, ours))
-            print(f"  design {name}: lmi {base.time_text()}, lmi_reduced {ours.time_text()}", flush=True)
     return rows
+
+
+def bench_shipped_designs(timeout_s: float = BASELINE_TIMEOUT_SMALL_S) -> list[tuple[str, DesignRun, DesignRun]]:
+    """Design time of the shipped examples, SISO and MIMO, side by side in one run."""
+    rows = []
+    for name, path in SHIPPED_DESIGNS:
+        base = run_design(str(path), "lmi", timeout_s)
+        if name in MIMO_DESIGNS:  # issue 19: a MIMO spec has the plain LMIs only
+            ours = DesignRun(str(path), "lmi_reduced", "n/a (MIMO: lmi only)", 0.0, None, None, 0.0)
+        else:
+            ours = run_design(str(path), "lmi_reduced", REDUCED_TIMEOUT_S)
+        rows.append((name, base, ours))
+        print(f"  design {name}: lmi {base.time_text()}, lmi_reduced {ours.time_text()}", flush=True)
+    return rows
+
+
+SHIPPED_SECTION = "## Design time of the shipped examples"
+
+
+def shipped_section(rows: list[tuple[str, DesignRun, DesignRun]]) -> str:
+    """The section of the shipped examples' design times (``make bench`` and ``make bench-design``)."""
+    specs = ", ".join(f"`{Path(p).relative_to(ROOT)}`" for _, p in SHIPPED_DESIGNS)
+    L = [SHIPPED_SECTION, "",
+         f"The shipped examples ({specs}), measured as in \"Design time and memory\" (one fresh process per design, time of "
+         "`mmdesign.design.synthesize`: LQ bank, observer LMIs and the numpy certificate). A MIMO spec "
+         "(m, p or q > 1) is designed with the plain LMIs only: its UIMO with matrix F has no reduced "
+         "formulation yet. Written by `make bench-design` (this section only) and by `make bench`; this run: "
+         f"{datetime.date.today().isoformat()}, load average {os.getloadavg()[0]:.1f}.", ""]
+    L += design_rows(rows)
+    return "\n".join(L) + "\n"
 
 
 # --------------------------------------------------------------------------- report
@@ -239,6 +262,34 @@ def machine() -> list[str]:
 
 def _yes(ok: bool) -> str:
     return "met" if ok else "**not met**"
+
+
+def design_rows(designs) -> list[str]:
+    """The design table's rows (header included): one per (key, lmi run, lmi_reduced run)."""
+    L = ["| spec | Nm | n | lmi time | lmi peak | lmi_reduced time | lmi_reduced peak | speed-up | alpha "
+         "| certified (rel. LMI margin, max rho / bound) | max abs K-bar (lmi / reduced) |",
+         "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for key, base, ours in designs:
+        Nm = ours.info.get("Nm", base.info.get("Nm", key if isinstance(key, int) else "?"))
+        n = ours.info.get("n", base.info.get("n", "?"))
+        if base.status == "ok" and ours.status == "ok":
+            speed = f"{base.design_s / ours.design_s:.0f}x"
+        elif base.status == "timeout" and ours.status == "ok":
+            speed = f"> {base.timeout_s / ours.design_s:.0f}x"
+        else:
+            speed = "-"
+        cert = "-"
+        shown = ours if ours.status == "ok" else base  # a MIMO row: the certificate of its lmi design
+        if shown.status == "ok":
+            i = shown.info
+            cert = f"{i['lmi_min_eig_relative']:.1e}, {i['max_spectral_radius']:.4f} / {i['rate_bound']:.4f}"
+        kb = (f"{base.info['Kbar_max']:.2g}" if base.status == "ok" else "-") + " / " + \
+             (f"{ours.info['Kbar_max']:.2g}" if ours.status == "ok" else "-")
+        alpha = f"{shown.info['alpha']:.5g}" if shown.status == "ok" else "-"
+        label = key if isinstance(key, str) else f"synth{key}"
+        L.append(f"| {label} | {Nm} | {n} | {base.time_text()} | {base.memory_text()} | {ours.time_text()} | "
+                 f"{ours.memory_text()} | {speed} | {alpha} | {cert} | {kb} |")
+    return L
 
 
 def render_report(steps: list[StepResult], designs, ref: dict, seconds: float, smoke: bool,
@@ -324,29 +375,7 @@ def render_report(steps: list[StepResult], designs, ref: dict, seconds: float, s
              f"address space capped at {MEMORY_CAP_GB:.0f} GB per process (a formulation that needs more "
              "fails inside its own process, reported as out of memory).")
     L.append("")
-    L.append("| spec | Nm | n | lmi time | lmi peak | lmi_reduced time | lmi_reduced peak | speed-up | alpha "
-             "| certified (rel. LMI margin, max rho / bound) | max abs K-bar (lmi / reduced) |")
-    L.append("|---|---|---|---|---|---|---|---|---|---|---|")
-    for key, base, ours in designs:
-        Nm = ours.info.get("Nm", base.info.get("Nm", key if isinstance(key, int) else "?"))
-        n = ours.info.get("n", base.info.get("n", "?"))
-        if base.status == "ok" and ours.status == "ok":
-            speed = f"{base.design_s / ours.design_s:.0f}x"
-        elif base.status == "timeout" and ours.status == "ok":
-            speed = f"> {base.timeout_s / ours.design_s:.0f}x"
-        else:
-            speed = "-"
-        cert = "-"
-        shown = ours if ours.status == "ok" else base  # a MIMO row: the certificate of its lmi design
-        if shown.status == "ok":
-            i = shown.info
-            cert = f"{i['lmi_min_eig_relative']:.1e}, {i['max_spectral_radius']:.4f} / {i['rate_bound']:.4f}"
-        kb = (f"{base.info['Kbar_max']:.2g}" if base.status == "ok" else "-") + " / " + \
-             (f"{ours.info['Kbar_max']:.2g}" if ours.status == "ok" else "-")
-        alpha = f"{shown.info['alpha']:.5g}" if shown.status == "ok" else "-"
-        label = key if isinstance(key, str) else f"synth{key}"
-        L.append(f"| {label} | {Nm} | {n} | {base.time_text()} | {base.memory_text()} | {ours.time_text()} | "
-                 f"{ours.memory_text()} | {speed} | {alpha} | {cert} | {kb} |")
+    L += design_rows([r for r in designs if isinstance(r[0], int)])
     L.append("")
 
     # ---- reference
@@ -403,7 +432,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--baseline-timeout", type=float, default=BASELINE_TIMEOUT_S, help="lmi from Nm = 8 on")
     ap.add_argument("--baseline-timeout-small", type=float, default=BASELINE_TIMEOUT_SMALL_S, help="lmi up to Nm = 6")
     ap.add_argument("--no-timing", action="store_true", help="skip the wall-clock ns per step")
+    ap.add_argument("--designs-only", action="store_true",
+                    help="only the design time of the shipped examples: rewrite that section of --out")
     args = ap.parse_args(argv)
+    if args.designs_only:
+        print("bench: design time of the shipped examples", flush=True)
+        section = shipped_section(bench_shipped_designs(args.baseline_timeout_small))
+        old = args.out.read_text() if args.out.exists() else "# Benchmarks\n"
+        args.out.write_text(replace_section(old, SHIPPED_SECTION, section))
+        print(f"bench: wrote the section {SHIPPED_SECTION[3:]!r} of {args.out}")
+        return 0
     if shutil.which("valgrind") is None:
         print("bench: valgrind is required (apt-get install valgrind)", file=sys.stderr)
         return 2
@@ -429,6 +467,10 @@ def main(argv: list[str] | None = None) -> int:
                          (args.baseline_timeout_small, args.baseline_timeout))
     if switch:
         text = replace_section(text, synthesis_switch.SECTION, switch).rstrip("\n")
+    if not args.smoke:
+        print("bench: design time of the shipped examples", flush=True)
+        text = replace_section(text, SHIPPED_SECTION,
+                               shipped_section(bench_shipped_designs(args.baseline_timeout_small))).rstrip("\n")
     if not args.smoke:  # minutes of campaigns: not in the smoke run
         from bench import campaign_bench
 
