@@ -148,8 +148,24 @@ def pbh_unreachable(A: np.ndarray, B: np.ndarray, z: complex) -> bool:
     return bool(np.linalg.matrix_rank(M, tol=1e-9) < len(A))
 
 
+class StackedModels:
+    """What every multimodel (SISO :class:`Multimodel`, MIMO ``model_mimo.MimoMultimodel``) derives from
+    its stack of partial models: Nm blocks x_i inside x_cf of eq. (8), n = sum n_i."""
+
+    blocks: tuple[slice, ...]
+    Acf: np.ndarray
+
+    @property
+    def Nm(self) -> int:
+        return len(self.blocks)
+
+    @property
+    def n(self) -> int:
+        return int(self.Acf.shape[0])
+
+
 @dataclass(frozen=True)
-class Multimodel:
+class Multimodel(StackedModels):
     """Numerical pieces of the multimodel and its CasADi functions."""
 
     spec: Spec
@@ -169,14 +185,6 @@ class Multimodel:
     Cbar: tuple[np.ndarray, ...]  # C-bar_i of eq. (28), rows of length N1 = n + 1 + nh
     harmonic_blocks: tuple[slice, ...] = ()  # observer.harmonics: where each oscillator w_h sits in x-bar
     harmonic_input: np.ndarray | None = None  # B_h = [B_h,1; ...]: the direction of d(k) = sum_h w_h,1 into x
-
-    @property
-    def Nm(self) -> int:
-        return len(self.blocks)
-
-    @property
-    def n(self) -> int:
-        return int(self.Acf.shape[0])
 
     @property
     def nh(self) -> int:

@@ -21,14 +21,14 @@ from typing import TYPE_CHECKING
 import numpy as np
 from scipy.linalg import block_diag
 
-from .model import augmented_pair, state_blocks
+from .model import StackedModels, augmented_pair, state_blocks
 
 if TYPE_CHECKING:
     from .spec import Spec
 
 
 @dataclass(frozen=True)
-class MimoMultimodel:
+class MimoMultimodel(StackedModels):
     """Numerical pieces of a MIMO multimodel (the counterpart of :class:`mmdesign.model.Multimodel`)."""
 
     spec: Spec
@@ -47,14 +47,6 @@ class MimoMultimodel:
     Bbar: np.ndarray  # (n + q) x m
     Tbar: np.ndarray  # (n + q) x q
     Cbar: tuple[np.ndarray, ...]  # C-bar_i of eq. (28), p x (n + q)
-
-    @property
-    def Nm(self) -> int:
-        return len(self.blocks)
-
-    @property
-    def n(self) -> int:
-        return int(self.Acf.shape[0])
 
     @property
     def m(self) -> int:
