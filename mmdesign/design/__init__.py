@@ -15,7 +15,7 @@ from ..spec import Spec
 from .certificate import Certificate, certify
 from .harmonics import check_separable
 from .lq import LqGain, design_bank
-from .scaling import bar_scaling, refined_scaling, scaled_spec, state_scaling, unscaled_gains
+from .scaling import balanced_observer
 from .synthesis import choose_synthesis
 from .uimo import ObserverGains, SolverFailure, bound_explanation, largest_feasible, solve_lmi, solve_structured
 from .pimo import PI_KINDS, solve_filtered, solve_pimo
@@ -87,22 +87,6 @@ def design_observer(mm: Multimodel, synthesis: str | None = None) -> ObserverGai
         f"observer.decay_rate below {best.alpha:.6g} or to 'max'")
 
 
-def design_scaled_observer(spec: Spec, d, synthesis: str) -> tuple[ObserverGains, object]:
-    """The observer in the coordinates x = D x' (gains in those coordinates) and the D used: balanced,
-    and for ``decay_rate: max`` refined once from the solution's X-bar', the faster of the two."""
-    gains = design_observer(build_multimodel(scaled_spec(spec, d)), synthesis)
-    if spec.observer.decay_rate is not None:
-        return gains, d
-    d2 = refined_scaling(d, gains.X)
-    if (d2 == d).all():
-        return gains, d
-    try:
-        better = design_observer(build_multimodel(scaled_spec(spec, d2)), synthesis)
-    except DesignError:
-        return gains, d
-    return (better, d2) if better.alpha > gains.alpha else (gains, d)
-
-
 def synthesize(spec: Spec) -> Design:
     """Controller bank (4)-(6), observer gains (23)-(25) and their certificate; no detector yet. A MIMO
     spec (issue 19) gets a :class:`.mimo.MimoDesign` (docs/method.md, "MIMO")."""
@@ -112,13 +96,9 @@ def synthesize(spec: Spec) -> Design:
     check_separable(mm)  # observer.harmonics: refused before any LMI when a vertex cannot observe one
     bank = design_bank(mm)
     synthesis, reason = choose_synthesis(mm)
-    d = state_scaling(spec)  # badly scaled states: the observer is designed in balanced coordinates
-    if d is None:
-        gains = design_observer(mm, synthesis)
-    else:
-        gains, d = design_scaled_observer(spec, d, synthesis)
-        gains = unscaled_gains(gains, bar_scaling(d, mm.Abar.shape[0]))
-        reason += (f"; designed in balanced state coordinates x = D x' (D from {float(d.min()):.3g} to "
-                   f"{float(d.max()):.3g}: the states are badly scaled, mmdesign/design/scaling.py)")
+    # badly scaled states: the observer is designed in balanced coordinates (the MIMO design does the same)
+    gains, note = balanced_observer(
+        spec, lambda s: design_observer(mm if s is spec else build_multimodel(s), synthesis), mm.Abar.shape[0])
+    reason += note
     cert = certify(mm, gains)
     return Design(spec, mm, bank, gains, cert, spec.observer.decay_rate, synthesis_reason=reason)

@@ -78,9 +78,10 @@ def certify(mm: Multimodel, g: ObserverGains) -> Certificate:
         raise DesignError(f"X-bar is not positive definite (lambda_min = {lam_X[0]:.3g})")
     Tb = mm.Tbar
     unknown_input = g.synthesis not in PI_KINDS  # (24) is the UIMO's decoupling; E-bar = 0 otherwise
-    d = 1.0 if row_scale is None else row_scale  # SISO only (mmdesign.design.scaling)
-    if g.S.ndim == 2:  # MIMO: S-bar (n + q) x p, C-bar_i T-bar = T F (p x q)
-        eq = max(float(np.max(np.abs(X @ Tb + g.S @ (Ci @ Tb)))) for Ci in mm.Cbar) / (lam_X[-1] * mm.T)
+    d = 1.0 if row_scale is None else row_scale  # the rows of D-bar (mmdesign.design.scaling)
+    if g.S.ndim == 2:  # MIMO: S-bar (n + q) x p, C-bar_i T-bar = T F (p x q); scaled: D-bar (X T + S C_i T)
+        dc = d if row_scale is None else d[:, None]
+        eq = max(float(np.max(np.abs(dc * (g.X @ Tb + g.S @ (Ci @ Tb))))) for Ci in mm.Cbar) / (lam_X[-1] * mm.T)
     else:  # scaled: X' T' + S' C'_i T' = D-bar (X T + S C_i T)
         eq = (max(float(np.max(np.abs(d * (g.X @ Tb + g.S * float(Ci @ Tb))))) for Ci in mm.Cbar)
               / (lam_X[-1] * mm.T) if unknown_input else 0.0)

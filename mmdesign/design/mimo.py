@@ -11,7 +11,8 @@
 * **Conditions** checked before any solve, each refused with its name: (31); for Nm >= 2 every partial
   model stable (at a vertex the other models' errors decay at their open-loop rate); for Nm = 1 the
   pair (A, Pi C) detectable (no unstable mode hidden from the fault-free outputs).
-* **LMIs** (23)-(24) in X, Psi, W, certified afterwards in numpy (:func:`.certificate.certify`).
+* **LMIs** (23)-(24) in X, Psi, W, certified afterwards in numpy (:func:`.certificate.certify`); badly
+  scaled states are designed in balanced coordinates, as in SISO (:mod:`.scaling`).
 """
 from __future__ import annotations
 
@@ -24,6 +25,7 @@ from ..errors import DesignError
 from ..model_mimo import MimoMultimodel, build_mimo_multimodel
 from ..spec import Spec
 from .certificate import Certificate, certify
+from .scaling import balanced_observer
 from .uimo import KAPPA, ObserverGains, SolverFailure, bound_explanation, largest_feasible, largest_margin
 
 RANK_TOL = 1e-9  # relative tolerance of the rank tests
@@ -245,6 +247,9 @@ def synthesize_mimo(spec: Spec) -> MimoDesign:
     reason = refuse_unsupported(spec)
     mm = build_mimo_multimodel(spec)
     bank = design_bank_mimo(mm)
-    gains = design_observer_mimo(mm)
+    # badly scaled states: the observer in balanced coordinates, as in SISO (mmdesign.design.scaling)
+    gains, note = balanced_observer(
+        spec, lambda s: design_observer_mimo(mm if s is spec else build_mimo_multimodel(s)), mm.Abar.shape[0])
+    reason += note
     cert = certify(mm, gains)
     return MimoDesign(spec, mm, bank, gains, cert, spec.observer.decay_rate, synthesis_reason=reason)
