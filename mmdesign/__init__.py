@@ -9,11 +9,11 @@ stages (:mod:`mmdesign.api`, :mod:`mmdesign.control_io`).
 >>> spec.Nm, spec.orders
 (2, (2, 3))
 """
-from .api import (Controller, Design, GeneratedController, PartialModel, Spec, Summary, Trajectory, VerifyReport,
-                  design, from_control, generate, load_design, load_spec, simulate, verify)
+from .api import (Controller, Design, GeneratedController, MimoTrajectory, PartialModel, Spec, Summary, Trajectory,
+                  VerifyReport, design, from_control, generate, load_design, load_spec, simulate, verify)
 from .errors import DesignError, MmdesignError, SpecError, UsageError, VerifyError
 from .version import __version__
 
 __all__ = ["load_spec", "design", "load_design", "simulate", "generate", "verify", "from_control",
-           "Spec", "PartialModel", "Design", "Controller", "Summary", "Trajectory", "GeneratedController",
-           "VerifyReport", "SpecError", "DesignError", "VerifyError", "UsageError", "MmdesignError", "__version__"]
+           "Spec", "PartialModel", "Design", "Controller", "Summary", "Trajectory", "MimoTrajectory",
+           "GeneratedController", "VerifyReport", "SpecError", "DesignError", "VerifyError", "UsageError", "MmdesignError", "__version__"]

@@ -35,6 +35,8 @@ from .plant import MimoNonlinearPlant, NonlinearPlant
 from .plots import run_figure
 from .reference import Plant, modes, simulate as simulate_stage, simulate_with
 from .reference import Trajectory as StageTrajectory
+from .plots_mimo import mimo_run_figure
+from .reference_mimo import MimoTrajectory as StageMimoTrajectory
 from .reference_mimo import simulate_mimo
 from .spec import Scenario
 from .spec import Spec as StageSpec
@@ -43,7 +45,8 @@ from .spec import load_spec as load_spec_stage
 from .verify import VerifyReport, verify_design
 from .verify_mimo import simulate_mimo_c, verify_mimo
 
-__all__ = ["Spec", "PartialModel", "Design", "Controller", "Summary", "Trajectory", "GeneratedController",
+__all__ = ["Spec", "PartialModel", "Design", "Controller", "Summary", "Trajectory", "MimoTrajectory",
+           "GeneratedController",
            "VerifyReport", "load_spec", "from_control", "design", "load_design", "simulate", "generate", "verify"]
 
 
@@ -60,8 +63,8 @@ class PartialModel:
 
     index: int
     A: np.ndarray
-    B: np.ndarray  # column, shape (n_i,)
-    C: np.ndarray  # row, shape (n_i,)
+    B: np.ndarray  # column, shape (n_i,); n_i x m for a MIMO spec
+    C: np.ndarray  # row, shape (n_i,); p x n_i for a MIMO spec
     T: float
 
     @property
@@ -69,10 +72,17 @@ class PartialModel:
         return int(self.A.shape[0])
 
     def to_control(self):
-        """The partial model as a discrete ``control.StateSpace(A, B, C, 0, dt=T)``, input u, output y
-        (needs the ``mmdesign[control]`` extra)."""
-        return state_space(self.A, self.B, self.C, self.T, ["u"], ["y"],
+        """The partial model as a discrete ``control.StateSpace(A, B, C, 0, dt=T)``, input u, output y;
+        a MIMO spec's inputs u_0 .. u_{m-1} and outputs y_0 .. y_{p-1} (needs the ``mmdesign[control]`` extra)."""
+        return state_space(self.A, self.B, self.C, self.T, _channels("u", self.B, 1), _channels("y", self.C, 0),
                            [f"x{self.index}_{j}" for j in range(self.n)], f"partial_model_{self.index}")
+
+
+def _channels(name: str, M: np.ndarray, axis: int, only: Sequence[int] | None = None) -> list[str]:
+    """Signal names: ``name`` for a vector (one channel), else ``name_j`` along ``axis`` of ``M``."""
+    if np.ndim(M) == 1:
+        return [name]
+    return [f"{name}_{j}" for j in (range(np.shape(M)[axis]) if only is None else only)]
 
 
 @dataclass(frozen=True)
@@ -127,11 +137,12 @@ def load_spec(source: str | Path | Mapping[str, Any]) -> Spec:
     return Spec(**_fields(s), text=Path(source).read_text(encoding="utf-8"))
 
 
-def from_control(systems: Sequence[Any], centers: Sequence[float], sigma: float, *, u_min: float, u_max: float,
-                 name: str = "from_control", u_initial: float | None = None, F: float = 1.0, Q: Any = 1.0,
-                 R: float = 1.0, decay_rate: float | str = "max", supervisor: Mapping[str, Any] | None = None,
-                 scenarios: Sequence[Mapping[str, Any]] = (), **sections: Any) -> Spec:
-    """A spec whose partial models are the discrete SISO ``control.StateSpace`` ``systems``.
+def from_control(systems: Sequence[Any], centers: Sequence[Any], sigma: float | Sequence[float], *, u_min: Any,
+                 u_max: Any, name: str = "from_control", u_initial: Any = None, F: Any = 1.0, Q: Any = 1.0,
+                 R: Any = 1.0, decay_rate: float | str = "max", supervisor: Mapping[str, Any] | None = None,
+                 scenarios: Sequence[Mapping[str, Any]] = (), tracked: Sequence[int] | None = None,
+                 **sections: Any) -> Spec:
+    """A spec whose partial models are the discrete ``control.StateSpace`` ``systems``.
 
     Parameters
     ----------
@@ -143,20 +154,33 @@ def from_control(systems: Sequence[Any], centers: Sequence[float], sigma: float,
         ``supervisor`` defaults to ``{}``: the spec's default switching rule (docs/spec.md).
     **sections : any other top-level spec key (``compensation``, ``detector``, ``units``, ...).
 
-    Raises ``TypeError`` or ``ValueError`` naming the system that is not a discrete SISO
-    StateSpace without feedthrough, or whose dt differs from the first one's, and
+    MIMO systems (m inputs, p outputs, issue 19; every system the same m and p): ``centers`` one m-vector
+    each, ``sigma`` a number or m numbers, ``u_min``/``u_max``/``u_initial`` a number or m numbers,
+    ``tracked`` the outputs with an integrator (``controller.tracked``, default every output), ``F`` the p x q
+    fault matrix (the default 1.0 means one additive fault per sensor, F = I_p), ``Q``/``R`` as docs/spec.md.
+
+    Raises ``TypeError`` or ``ValueError`` naming the system that is not a discrete
+    StateSpace without feedthrough, or whose dt, inputs or outputs differ from the first one's, and
     :class:`mmdesign.SpecError` for the rest of the spec, as for a file (``file`` is ``<dict>``).
     """
     models, dt = partial_models_of(systems)
+    m, p = int(systems[0].ninputs), int(systems[0].noutputs)
+    if p > 1 and np.ndim(F) == 0 and float(F) == 1.0:
+        F = np.eye(p)
+    controller: dict[str, Any] = {"Q": Q, "R": R, "u_min": _plain(u_min), "u_max": _plain(u_max),
+                                  "u_initial": _plain(u_min if u_initial is None else u_initial)}
+    if tracked is not None:
+        controller = {"tracked": [int(j) for j in tracked], **controller}
     doc: dict[str, Any] = {
         "name": name,
         "sampling_time": dt,
         "partial_models": models,
-        "activation": {"variable": "u", "centers": _plain(np.ravel(centers)), "sigma": sigma},
-        "fault": {"F": F},
+        "activation": {"variable": "u",
+                       "centers": _plain(np.ravel(centers) if m == 1 else np.asarray(centers, dtype=float)),
+                       "sigma": _plain(sigma)},
+        "fault": {"F": _plain(F)},
         "observer": {"decay_rate": decay_rate},
-        "controller": {"Q": Q, "R": R, "u_min": u_min, "u_max": u_max,
-                       "u_initial": u_min if u_initial is None else u_initial},
+        "controller": controller,
         "supervisor": dict(supervisor) if supervisor is not None else {},
     }
     if scenarios:
@@ -192,9 +216,10 @@ class Controller:
     index: int
     A: np.ndarray  # A_ai
     B: np.ndarray  # B_ai
-    C: np.ndarray  # C_i, the output row of the partial model
+    C: np.ndarray  # C_i, the output row of the partial model (p x n_i for a MIMO spec)
     gain: LqGain
     T: float
+    tracked: tuple[int, ...] = (0,)  # the outputs with an integrator (a MIMO spec's controller.tracked)
 
     @property
     def K(self) -> np.ndarray:
@@ -207,14 +232,14 @@ class Controller:
     def closed_loop(self):
         """The closed loop of partial model i under its own law, as a discrete ``control.StateSpace``:
         state [x_i(k); e(k)], input y_c(k+1), output y_i(k) (:func:`mmdesign.control_io.closed_loop_matrices`).
-        Its poles are :attr:`poles`; its DC gain is 1 (integral action). Not for a MIMO design yet (issue 19)."""
-        if self.B.ndim == 2 or self.C.ndim == 2:
-            raise DesignError("closed_loop() of a MIMO controller is not implemented yet (issue 19); its gain K "
-                              "and poles are available")
+        Its poles are :attr:`poles`; its DC gain is 1 (integral action). A MIMO controller: inputs
+        y_ref_j of the tracked outputs j, outputs y_0 .. y_{p-1}, states x and e_j; the DC gain from y_ref_j
+        to y_j is 1 for every tracked j, 0 to the other tracked outputs."""
         A, B, C = closed_loop_matrices(self.A, self.B, self.C, self.K, self.T)
-        n = self.A.shape[0] - 1
-        return state_space(A, B, C, self.T, ["y_ref"], ["y"], [f"x{self.index}_{j}" for j in range(n)] + ["e"],
-                           f"closed_loop_{self.index}")
+        n = self.C.shape[-1]
+        e = ["e"] if self.C.ndim == 1 else [f"e_{j}" for j in self.tracked]
+        return state_space(A, B, C, self.T, _channels("y_ref", self.C, 0, self.tracked), _channels("y", self.C, 0),
+                           [f"x{self.index}_{j}" for j in range(n)] + e, f"closed_loop_{self.index}")
 
 
 @dataclass(frozen=True)
@@ -239,7 +264,8 @@ class Design(StageDesign):
     def controller(self, i: int) -> Controller:
         """Controller ``i`` (0-based) of the bank."""
         i = _index(i, self.mm.Nm, "controller")
-        return Controller(i, self.mm.Aa[i], self.mm.Ba[i], self.spec.partial_models[i].C, self.bank[i], self.mm.T)
+        return Controller(i, self.mm.Aa[i], self.mm.Ba[i], self.spec.partial_models[i].C, self.bank[i], self.mm.T,
+                          tuple(self.spec.tracked))
 
     def save(self, path: str | Path) -> Path:
         """Write ``design.json`` (what ``mmdesign design`` writes) to ``path``."""
@@ -273,6 +299,18 @@ def load_design(path: str | Path, spec: StageSpec | str | Path | Mapping[str, An
 # --------------------------------------------------------------------------- simulate
 
 
+def _dataframe(cols: dict[str, np.ndarray], design: StageDesign | None):
+    """The CSV columns of a run as a ``pandas.DataFrame`` indexed by k, with t = k T when the design is known."""
+    import pandas as pd
+
+    cols = dict(cols)
+    k = cols.pop("k")
+    frame = pd.DataFrame(cols, index=pd.Index(k, name="k"))
+    if design is not None:
+        frame.insert(0, "t", k * design.mm.T)
+    return frame
+
+
 @dataclass
 class Trajectory(StageTrajectory):
     """A closed-loop run (:class:`mmdesign.reference.Trajectory`) with a table and a figure."""
@@ -282,14 +320,7 @@ class Trajectory(StageTrajectory):
     def to_dataframe(self):
         """The run as a ``pandas.DataFrame`` indexed by the sample k, with the time t = k T and the
         CSV columns of ``mmdesign simulate`` (pandas is the ``mmdesign[test]`` extra or your own)."""
-        import pandas as pd
-
-        cols = self.columns()
-        k = cols.pop("k")
-        frame = pd.DataFrame(cols, index=pd.Index(k, name="k"))
-        if self.design is not None:
-            frame.insert(0, "t", k * self.design.mm.T)
-        return frame
+        return _dataframe(self.columns(), self.design)
 
     def plot(self, nominal: StageTrajectory | None = None):
         """The figure of ``mmdesign simulate --plot`` as a ``matplotlib.figure.Figure``, its axes
@@ -304,7 +335,29 @@ class Trajectory(StageTrajectory):
                           spec=d.spec if d is not None else None)
 
 
-def _mode_label(run: StageTrajectory) -> str:
+@dataclass
+class MimoTrajectory(StageMimoTrajectory):
+    """A MIMO closed-loop run (:class:`mmdesign.reference_mimo.MimoTrajectory`, issue 19) with a table and a
+    figure, as :class:`Trajectory`."""
+
+    design: StageDesign | None = field(default=None, repr=False, compare=False)
+
+    def to_dataframe(self):
+        """The run as a ``pandas.DataFrame`` indexed by k, with t = k T and the CSV columns of
+        ``mmdesign simulate`` (``y_ref_j``, ``y_meas_j``, ``y_true_j``, ``u_j``, ``f_j``, ``f_hat_j``, ...)."""
+        return _dataframe(self.columns(), self.design)
+
+    def plot(self, nominal: StageMimoTrajectory | None = None):
+        """The figure of ``mmdesign simulate --plot`` for a MIMO spec (:func:`mmdesign.plots_mimo.mimo_run_figure`),
+        one panel per output; ``nominal``: a run in another compensation mode to draw beside this one."""
+        d = self.design
+        if d is None:
+            raise ValueError("plot(): this trajectory has no design (run it with mmdesign.simulate)")
+        labels = (_mode_label(self), _mode_label(nominal) if nominal is not None else "")
+        return mimo_run_figure(self, nominal, f"{d.spec.name}: {self.meta.get('scenario', '')}", d.spec, labels)
+
+
+def _mode_label(run: StageTrajectory | StageMimoTrajectory) -> str:
     """``compensation <mode>`` of a run, as the CLI's plots name it."""
     mode = run.meta.get("ftc", True)
     return f"compensation {mode if isinstance(mode, str) else ('always' if mode else 'off')}"
@@ -355,8 +408,12 @@ def simulate(design: StageDesign, scenario: str | Scenario | None = None, compen
         p = _plant(design, plant)
         mode = design.spec.compensation if compensation is None else compensation
         run_mimo = simulate_mimo if backend == "python" else simulate_mimo_c
-        return run_mimo(design, _scenario(design, scenario), ftc=mode,  # type: ignore[return-value,arg-type]
-                        plant=MimoNonlinearPlant(p) if isinstance(p, NonlinearPlant) else p)
+        sc = _scenario(design, scenario)
+        out = run_mimo(design, sc, ftc=mode,  # type: ignore[arg-type]
+                       plant=MimoNonlinearPlant(p) if isinstance(p, NonlinearPlant) else p)
+        out.meta.setdefault("scenario", sc.name)
+        out.meta.setdefault("ftc", mode)
+        return MimoTrajectory(**_fields(out), design=design)  # type: ignore[return-value]
     mode = design.spec.compensation if compensation is None else compensation
     allowed = modes(design)
     if not isinstance(mode, bool) and mode not in allowed:

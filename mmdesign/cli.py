@@ -185,7 +185,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         actives.update({sc.name: run(sc, mode).active for sc in spec.scenarios if sc.name != scenario.name})
     _print_applied(d, actives, mode, args.spec, shown=(scenario.name,))
     if args.plot:
-        other_mode = "off" if mode != "off" else ("always" if spec.compensation == "off" else spec.compensation)
+        other_mode = _other_mode(mode, spec)
         other = run(scenario, other_mode)
         with atomic_file(Path(args.plot)) as tmp:
             image = tmp.with_suffix(Path(args.plot).suffix.lower())  # matplotlib takes the format from it
@@ -199,16 +199,13 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 def _simulate_mimo(args: argparse.Namespace, spec, scenario, mode: str) -> int:
     """``simulate`` of a MIMO spec: the Python reference (mmdesign.reference_mimo) or the generated MIMO C
-    (mmdesign.verify_mimo) into the CSV, against the multimodel or ``--plant``'s MIMO plant: section; the
-    plot is refused (issue 19)."""
+    (mmdesign.verify_mimo) into the CSV, against the multimodel or ``--plant``'s MIMO plant: section;
+    ``--plot`` draws it beside the run in the other compensation mode, as for a SISO spec."""
     import csv
 
     from .outputs import atomic_file
     from .reference_mimo import simulate_mimo
-    from .spec import require_siso
 
-    if args.plot:
-        require_siso(spec, "the plot of a MIMO run (simulate --plot)")
     plant = None
     if getattr(args, "plant", None):
         from .plant import MimoNonlinearPlant, NonlinearPlant
@@ -216,11 +213,10 @@ def _simulate_mimo(args: argparse.Namespace, spec, scenario, mode: str) -> int:
         plant = MimoNonlinearPlant(NonlinearPlant(_plant_spec_of(args.plant, spec, args.spec), spec.sampling_time))
     d = _design(_gated_spec(spec, mode), args)
     if args.backend == "python":
-        run = simulate_mimo(d, scenario, ftc=mode, plant=plant)
+        simulate_run = simulate_mimo
     else:
-        from .verify_mimo import simulate_mimo_c
-
-        run = simulate_mimo_c(d, scenario, ftc=mode, plant=plant)
+        from .verify_mimo import simulate_mimo_c as simulate_run
+    run = simulate_run(d, scenario, ftc=mode, plant=plant)
     cols = run.columns()
     with atomic_file(Path(args.out)) as tmp:
         with open(tmp, "w", newline="") as fh:
@@ -231,7 +227,23 @@ def _simulate_mimo(args: argparse.Namespace, spec, scenario, mode: str) -> int:
                             for name, v in cols.items()])
     print(f"wrote {args.out} ({scenario.steps} samples, backend {args.backend}, compensation {mode}"
           + (" (the spec's)" if mode == spec.compensation else "") + ")")
+    if args.plot:
+        from .plots_mimo import plot_mimo_run
+
+        other_mode = _other_mode(mode, spec)
+        other = simulate_run(d, scenario, ftc=other_mode, plant=plant)
+        with atomic_file(Path(args.plot)) as tmp:
+            image = tmp.with_suffix(Path(args.plot).suffix.lower())  # matplotlib takes the format from it
+            plot_mimo_run(run, other, image, f"{spec.name}: {scenario.name}", spec,
+                          labels=(f"compensation {mode}", f"compensation {other_mode}"))
+            image.replace(tmp)
+        print(f"wrote {args.plot}")
     return 0
+
+
+def _other_mode(mode: str, spec) -> str:
+    """The compensation mode a plot draws beside ``mode``: off, or the spec's own when the run is off."""
+    return "off" if mode != "off" else ("always" if spec.compensation == "off" else spec.compensation)
 
 
 CSV_ROWS_LARGE = 100_000

@@ -21,14 +21,12 @@ def _control():
 
 
 def _check_system(ct, sys: Any, i: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
-    """(A, B, C, dt) of ``systems[i]``: a discrete SISO StateSpace without feedthrough."""
+    """(A, B, C, dt) of ``systems[i]``: a discrete StateSpace without feedthrough. A single-input
+    single-output system gives B and C as vectors (the paper's form), a MIMO one (issue 19) as matrices."""
     where = f"systems[{i}]"
     if not isinstance(sys, ct.StateSpace):
         hint = " (convert a TransferFunction with control.ss())" if isinstance(sys, ct.TransferFunction) else ""
         raise TypeError(f"{where}: is {type(sys).__name__}, expected a discrete control.StateSpace{hint}")
-    if sys.ninputs != 1 or sys.noutputs != 1:
-        raise ValueError(f"{where}: has {sys.ninputs} input(s) and {sys.noutputs} output(s), expected a SISO system "
-                         "(one input u, one output y: the multimodel of eq. (1) is single-input single-output)")
     dt = sys.dt
     if dt is None or dt is False or dt == 0:
         raise ValueError(f"{where}: is continuous-time (dt = {dt}), expected a discrete system; discretise it first, "
@@ -40,8 +38,10 @@ def _check_system(ct, sys: Any, i: int) -> tuple[np.ndarray, np.ndarray, np.ndar
     if A.shape[0] == 0:
         raise ValueError(f"{where}: has no states, expected at least one")
     if np.any(D != 0.0):
-        raise ValueError(f"{where}: has feedthrough D = {D.ravel()[0]:g}, expected D = 0 (the partial models of "
+        raise ValueError(f"{where}: has feedthrough D = {D[D != 0.0][0]:g}, expected D = 0 (the partial models of "
                          "eq. (1) have y_i = C_i x_i)")
+    if sys.ninputs == 1 and sys.noutputs == 1:
+        return A, B.ravel(), C.ravel(), float(dt)
     return A, B, C, float(dt)
 
 
@@ -56,6 +56,10 @@ def partial_models_of(systems: Sequence[Any]) -> tuple[list[dict[str, list]], fl
         if dts and dt != dts[0]:
             raise ValueError(f"systems[{i}]: has dt = {dt!r}, but systems[0] has dt = {dts[0]!r}; expected every "
                              "partial model sampled at the same T")
+        if i and (sys.ninputs, sys.noutputs) != (systems[0].ninputs, systems[0].noutputs):
+            raise ValueError(f"systems[{i}]: has {sys.ninputs} input(s) and {sys.noutputs} output(s), but systems[0] "
+                             f"has {systems[0].ninputs} and {systems[0].noutputs}; expected every partial model with "
+                             "the same inputs u and outputs y")
         dts.append(dt)
         models.append({"A": A.tolist(), "B": B.tolist(), "C": C.tolist()})
     return models, dts[0]
@@ -63,9 +67,12 @@ def partial_models_of(systems: Sequence[Any]) -> tuple[list[dict[str, list]], fl
 
 def state_space(A: np.ndarray, B: np.ndarray, C: np.ndarray, T: float, inputs: list[str], outputs: list[str],
                 states: list[str], name: str):
-    """``control.StateSpace(A, B, C, 0, dt=T)`` of a single-input single-output system."""
+    """``control.StateSpace(A, B, C, 0, dt=T)``: B and C as vectors for one input and one output, else as
+    matrices (n x m, p x n)."""
     ct = _control()
-    return ct.ss(np.asarray(A, dtype=float), np.reshape(B, (-1, 1)), np.reshape(C, (1, -1)), 0.0, T,
+    B = np.reshape(B, (-1, 1)) if np.ndim(B) == 1 else np.asarray(B, dtype=float)
+    C = np.reshape(C, (1, -1)) if np.ndim(C) == 1 else np.asarray(C, dtype=float)
+    return ct.ss(np.asarray(A, dtype=float), B, C, np.zeros((C.shape[0], B.shape[1])), T,
                  inputs=inputs, outputs=outputs, states=states, name=name)
 
 
@@ -75,8 +82,17 @@ def closed_loop_matrices(Aa: np.ndarray, Ba: np.ndarray, C: np.ndarray, K: np.nd
 
     State w(k) = [x_i(k); e(k)] with e(k) = e(k-1) + T (y_c(k) - y_i(k)) and u(k) = -K w(k):
     w(k+1) = (A_ai - B_ai K) w(k) + [0; T] y_c(k+1), y_i(k) = [C_i, 0] w(k). The input is the
-    reference of the next sample (the integrator of eq. (4) takes y_c(k+1) with y_i(k+1)).
+    reference of the next sample (the integrator of eq. (4) takes y_c(k+1) with y_i(k+1)). A MIMO
+    controller (issue 19): e holds the p_t integrators of the tracked outputs, the input is their y_c
+    ([0; T I]) and the output every y_i = [C_i, 0] w.
     """
+    if np.ndim(Ba) == 2 or np.ndim(C) == 2:  # MIMO (issue 19): p_t integrators, input the tracked y_c
+        Cm = np.atleast_2d(C)
+        n = Cm.shape[1]
+        pt = Aa.shape[0] - n
+        Bw = np.zeros((n + pt, pt))
+        Bw[n:, :] = T * np.eye(pt)
+        return Aa - np.atleast_2d(Ba) @ np.atleast_2d(K), Bw, np.hstack([Cm, np.zeros((Cm.shape[0], pt))])
     n = Aa.shape[0] - 1
     A = Aa - np.outer(Ba, K)  # the matrix whose eigenvalues design.json records
     B = np.zeros(n + 1)

@@ -30,9 +30,13 @@ def axis_labels(spec=None) -> dict[str, str]:
     """The axis labels of the plots, with the units of the spec's ``units:`` mapping where it gives
     them (a unit it does not give is left out rather than guessed)."""
     units = getattr(spec, "units", None) or Units()
-    F = getattr(spec, "F", 1.0)
-    fault = units.label("sensor fault f", "y") if F == 1.0 \
-        else f"sensor fault f ({units.label('F f', 'y')}, F = {F:g})"
+    F = np.asarray(getattr(spec, "F", 1.0), dtype=float)
+    if F.size > 1:  # a MIMO spec's F (p x q): each fault in the units of its outputs
+        fault = units.label("sensor faults f", "y")
+    else:
+        F = float(F)
+        fault = units.label("sensor fault f", "y") if F == 1.0 \
+            else f"sensor fault f ({units.label('F f', 'y')}, F = {F:g})"
     time_unit = f" {units.time}" if units.is_given("time") else ""
     T = f", T = {spec.sampling_time:g}{time_unit}" if spec is not None else ""
     return {"y": units.label("output y", "y"), "u": units.label("input u", "u"), "f": fault,

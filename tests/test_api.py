@@ -168,3 +168,33 @@ def test_a_dict_spec_saves_to_a_file_with_its_hash(numerical, tmp_path):
     spec = mmdesign.load_spec(yaml.safe_load((SPECS / "numerical.yaml").read_text()))
     path = spec.save(tmp_path / "copy.yaml")
     assert mmdesign.load_spec(path).sha256 == spec.sha256
+
+
+@pytest.fixture(scope="module")
+def three_tank():
+    return mmdesign.design(SPECS / "mimo" / "three_tank.yaml")
+
+
+def test_a_mimo_run_has_the_cli_s_table_and_a_figure_with_units(three_tank, tmp_path, capsys):
+    import matplotlib.figure
+
+    d = three_tank
+    run = mmdesign.simulate(d, "fault_h1")
+    assert isinstance(run, mmdesign.MimoTrajectory) and run.f_hat.shape == (600, 3)
+    frame = run.to_dataframe()
+    spec_path = str(SPECS / "mimo" / "three_tank.yaml")
+    assert main(["simulate", spec_path, "--scenario", "fault_h1", "--out", str(tmp_path / "r.csv"),
+                 "--plot", str(tmp_path / "r.svg")]) == 0
+    header = (tmp_path / "r.csv").read_text().splitlines()[0].split(",")
+    assert list(frame.columns) == ["t"] + header[1:] and frame.index.name == "k"
+    assert np.allclose(frame["t"].to_numpy(), np.arange(600) * d.mm.T)
+    assert (tmp_path / "r.svg").read_text().lstrip().startswith("<?xml")  # the suffix picks the format
+    assert f"wrote {tmp_path / 'r.svg'}" in capsys.readouterr().out
+    fig = run.plot(mmdesign.simulate(d, "fault_h1", compensation="off"))
+    assert isinstance(fig, matplotlib.figure.Figure)
+    p = d.spec.outputs
+    assert len(fig.axes) == p + 4  # every output, u, the faults, the active controller, the detected bits
+    assert [a.get_ylabel() for a in fig.axes[:p]] == [f"output y_{j} [cm]" for j in range(p)]
+    assert fig.axes[p].get_ylabel() == "input u [ml/s]" and fig.axes[-1].get_xlabel() == "sample k, T = 5 s"
+    labels = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+    assert any("compensation gated" in x for x in labels) and any("compensation off" in x for x in labels)

@@ -6,6 +6,7 @@ import json
 import control
 import numpy as np
 import pytest
+import yaml
 from scipy.optimize import linear_sum_assignment
 
 import mmdesign
@@ -74,14 +75,16 @@ def test_the_closed_loop_step_response_is_the_reference_closed_loop_without_satu
     assert abs(ys[-1] - 1.0) < 1e-6
 
 
-def test_only_discrete_siso_systems_with_one_dt_and_no_feedthrough_are_accepted():
+def test_only_discrete_systems_with_one_dt_one_shape_and_no_feedthrough_are_accepted():
     g = control.ss([[0.9]], [[0.1]], [[1.0]], 0, dt=0.5)
     cases = [
         ([g, control.ss([[0.9]], [[0.1]], [[1.0]], 0, dt=1.0)], ValueError, r"systems\[1\]: has dt = 1.0"),
         ([control.ss([[-1.0]], [[1.0]], [[1.0]], 0)], ValueError, r"systems\[0\]: is continuous-time"),
         ([control.ss([[0.9]], [[0.1]], [[1.0]], 0, dt=True)], ValueError, "unspecified sampling time"),
-        ([control.ss([[0.9]], [[0.1, 0.2]], [[1.0]], 0, dt=0.5)], ValueError, "expected a SISO system"),
-        ([control.ss([[0.9]], [[0.1]], [[1.0], [2.0]], 0, dt=0.5)], ValueError, "expected a SISO system"),
+        ([g, control.ss([[0.9]], [[0.1, 0.2]], [[1.0]], 0, dt=0.5)], ValueError,
+         r"systems\[1\]: has 2 input\(s\) and 1 output\(s\), but systems\[0\] has 1 and 1"),
+        ([control.ss([[0.9]], [[0.1]], [[1.0], [2.0]], [[0.0], [0.4]], dt=0.5)], ValueError,
+         "has feedthrough D = 0.4, expected D = 0"),
         ([control.ss([[0.9]], [[0.1]], [[1.0]], 0.3, dt=0.5)], ValueError, "expected D = 0"),
         ([control.tf([1.0], [1.0, -0.9], 0.5)], TypeError, r"convert a TransferFunction with control.ss\(\)"),
         (g, TypeError, "non-empty list"),
@@ -107,3 +110,37 @@ def test_a_shipped_spec_s_partial_models_and_loops_work_with_python_control():
         assert abs(float(step.outputs[-1]) - 1.0) < 1e-6  # tracks a step of the reference
         mag, _, _ = control.frequency_response(cl, [1e-6])
         assert abs(float(np.ravel(mag)[0]) - 1.0) < 1e-3
+
+
+def test_a_mimo_spec_goes_through_python_control_in_and_out():
+    """The three-tank's partial models out as 2-input 3-output StateSpace, back in through from_control: the same
+    LQ bank; each controller's closed loop has the design's poles and an identity DC gain from y_ref_j to the
+    tracked y_j, and its step response is the unsaturated MIMO law of eqs. (4)-(6) sample by sample."""
+    spec = mmdesign.load_spec(SPECS / "mimo" / "three_tank.yaml")
+    d = mmdesign.design(spec)
+    systems = [spec.partial_model(i).to_control() for i in range(spec.Nm)]
+    assert [(g.ninputs, g.noutputs) for g in systems] == [(2, 3)] * 3
+    assert systems[0].input_labels == ["u_0", "u_1"] and systems[0].output_labels == ["y_0", "y_1", "y_2"]
+    doc = yaml.safe_load(spec.text)
+    again = mmdesign.from_control(systems, centers=doc["activation"]["centers"], sigma=doc["activation"]["sigma"],
+                                  u_min=0.0, u_max=100.0, u_initial=[30, 30], tracked=[0, 1],
+                                  Q=doc["controller"]["Q"], R=doc["controller"]["R"], name="again")
+    assert again.faults == 3 and np.array_equal(again.Fm, np.eye(3))  # F = 1.0 means one fault per sensor
+    bank = mmdesign.design(again).bank
+    for i in range(spec.Nm):
+        assert np.array_equal(bank[i].K, d.bank[i].K)
+        c = d.controller(i)
+        cl = c.closed_loop()
+        assert cl.input_labels == ["y_ref_0", "y_ref_1"] and cl.output_labels == ["y_0", "y_1", "y_2"]
+        assert same_poles(cl.poles(), d.bank[i].poles) <= 1e-9
+        assert np.abs(control.dcgain(cl)[:2] - np.eye(2)).max() < 1e-9
+    c, m = d.controller(1), spec.partial_models[1]
+    x, e, ys = np.zeros(m.n), np.zeros(2), []
+    for _ in range(40):  # y_c = (1, -0.5) from k = 0 on, no saturation
+        y = m.C @ x
+        ys.append(y)
+        e = e + d.mm.T * (np.array([1.0, -0.5]) - y[:2])
+        u = -c.K @ np.concatenate([x, e])
+        x = m.A @ x + m.B @ u
+    resp = control.forced_response(c.closed_loop(), T=np.arange(40) * d.mm.T, U=np.outer([1.0, -0.5], np.ones(40)))
+    assert np.max(np.abs(resp.outputs[:, 1:].T - np.array(ys[:-1]))) < 1e-9

@@ -329,15 +329,14 @@ def test_check_design_and_simulate_run_on_a_mimo_spec(tmp_path, capsys):
     assert (tmp_path / "again.csv").read_text() == (tmp_path / "run.csv").read_text()
 
 
-def test_the_python_api_designs_and_simulates_a_mimo_spec_and_refuses_the_rest(tmp_path):
+def test_the_python_api_designs_and_simulates_a_mimo_spec(tmp_path):
     import mmdesign
 
     d = mmdesign.design(duo())
     assert "MIMO: m = 2 inputs" in d.summary() and d.controller(1).K.shape == (2, 4)
     run = mmdesign.simulate(d, "run")
     assert run.f_hat.shape == (300, 2) and np.abs(run.f_hat[-1] - [0.1, -0.05]).max() < 1e-9
-    with pytest.raises(DesignError, match=r"not implemented yet \(issue 19\)"):
-        d.controller(0).closed_loop()  # the C (simulate backend 'c', generate, verify): tests/test_codegen_mimo.py
+    # python-control out, the table and the figure: tests/test_api.py (the three-tank); the C: test_codegen_mimo.py
 
 
 # --------------------------------------------------------------------------- the three-tank benchmark
