@@ -1,7 +1,8 @@
 """``make firmware``: Cortex-M4F build, size, stack and PIL report of every shipped spec.
 
-For each spec (default: ``specs/*.yaml`` as the Makefile's SPECS) and each precision
-(double, float) this
+For each spec (default: ``specs/*.yaml`` as the Makefile's SPECS, and the MIMO specs of
+``specs/mimo/`` whose C is committed under ``generated/``, the Makefile's MIMO_SPECS) and each
+precision (double, float) this
 
 1. renders the controller and cross-compiles it with arm-none-eabi-gcc
    (``-mcpu=cortex-m4 -mthumb -mfloat-abi=hard -mfpu=fpv4-sp-d16 -O2``, strict warnings,
@@ -12,12 +13,14 @@ For each spec (default: ``specs/*.yaml`` as the Makefile's SPECS) and each preci
 3. links the object alone with newlib and checks it for ``malloc``/``calloc``/``realloc``/
    ``free`` and, in float, for ``__aeabi_d*`` soft-double helpers;
 4. runs the PIL harness of every scenario under QEMU and compares it with the Python
-   reference (:func:`mmdesign.verify.compare`, the tolerance of the precision);
+   reference (:func:`mmdesign.verify.compare`, the tolerance of the precision; a MIMO spec:
+   ``firmware/target_mimo.py``, in the mode its spec's ``compensation`` selects);
 5. counts the Cortex-M4 instructions per ``<name>_step`` on the PIL runs (QEMU ``-icount
    shift=0``: one instruction per ns of virtual time, read with SysTick around every call; mean
    over every sample of every scenario, and the longest call to one 40-instruction tick), and the
    host instructions with ``valgrind --tool=callgrind`` (first scenario, callees included);
-6. runs the host float verification (``mmdesign verify --precision float``).
+6. runs the host float verification (``mmdesign verify --precision float``; MIMO:
+   :func:`mmdesign.verify_mimo.verify_mimo` in float).
 
 The figures are printed and written between the markers of ``docs/firmware.md``.
 Exit status 0 when every check passed, 1 when one failed, 2 when a tool is missing.
@@ -26,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import shutil
 import sys
 import time
@@ -37,14 +41,17 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path[:0] = [str(ROOT), str(ROOT / "firmware")]  # this checkout's mmdesign, firmware/target.py
 
 import target  # noqa: E402  (firmware/target.py)
+import target_mimo  # noqa: E402  (firmware/target_mimo.py)
 
 from mmdesign.codegen import render  # noqa: E402
+from mmdesign.codegen_mimo import type_sizes_mimo  # noqa: E402
 from mmdesign.figures import type_sizes  # noqa: E402
 from mmdesign.pipeline import design  # noqa: E402
 from mmdesign.reference import simulate  # noqa: E402
 from mmdesign.spec import load_spec  # noqa: E402
 from mmdesign.junit import Suite, write_junit  # noqa: E402
 from mmdesign.verify import VerifyReport, float_amplification, tolerances, verify_design  # noqa: E402
+from mmdesign.verify_mimo import verify_mimo  # noqa: E402
 
 PRECISIONS = ("double", "float")
 TOOLS = ("arm-none-eabi-gcc", "arm-none-eabi-size", "arm-none-eabi-nm", "qemu-system-arm", "gcc", "valgrind")
@@ -81,8 +88,24 @@ class Row:
 
 
 def default_specs() -> list[Path]:
-    """Every shipped spec (the Makefile's SPECS: each has its C under generated/)."""
-    return sorted((ROOT / "specs").glob("*.yaml"))
+    """Every shipped spec with its C under generated/: the Makefile's SPECS (specs/*.yaml) and MIMO_SPECS
+    (the specs of specs/mimo/ whose generated/<name>/ is committed)."""
+    mimo = [p for p in sorted((ROOT / "specs" / "mimo").glob("*.yaml")) if (ROOT / "generated" / p.stem).is_dir()]
+    return sorted((ROOT / "specs").glob("*.yaml")) + mimo
+
+
+def pil_runs(d, precision: str, co, refs: dict) -> list[tuple]:
+    """(scenario, RunCheck, StepTicks) of every scenario's PIL run under QEMU -icount, in the mode
+    ``<name>_init()`` selects (SISO: against the reference runs ``refs``; MIMO: target_mimo)."""
+    if not d.spec.is_siso:
+        return [(sc, rc, run.ticks) for sc in d.spec.scenarios
+                for run, rc in [target_mimo.pil_check_mimo(d, sc, d.spec.compensation, precision, co.folder, co)]]
+    out = []
+    for sc in d.spec.scenarios:
+        traj = target.run_pil(target.pil_elf(d, sc, co), d, sc)
+        out.append((sc, target.compare_to_reference(d, sc, traj, precision, refs[(d.spec.name, sc.name)]),
+                    traj.meta["step_ticks"]))
+    return out
 
 
 def measure(d, precision: str, build: Path, refs: dict) -> Row:
@@ -98,10 +121,11 @@ def measure(d, precision: str, build: Path, refs: dict) -> Row:
     if not st.all_static:
         row.problems.append("a stack entry is not static: " + ", ".join(
             f"{f.function} {f.qualifier}" for f in st.frames if f.qualifier != "static"))
-    probe = target.stack_probe(d, co)
+    siso = d.spec.is_siso
+    probe = target.stack_probe(d, co) if siso else target_mimo.stack_probe_mimo(d, co)
     row.stack_measured, row.state_out = probe.stack, probe.state + probe.out
     row.state, row.out = probe.state, probe.out
-    stated = type_sizes(d, precision)  # what the generated README and header state
+    stated = type_sizes(d, precision) if siso else type_sizes_mimo(d, precision)  # what README and header state
     if (row.state, row.out) != (stated["state"], stated["out"]):
         row.problems.append(f"sizeof state/out on the target {row.state}/{row.out} B, stated "
                             f"{stated['state']}/{stated['out']} B")
@@ -116,11 +140,9 @@ def measure(d, precision: str, build: Path, refs: dict) -> Row:
     row.pil_ok = True
     worst = None
     ticks = []
-    for sc in d.spec.scenarios:
-        traj = target.run_pil(target.pil_elf(d, sc, co), d, sc)
-        rc = target.compare_to_reference(d, sc, traj, precision, refs[(name, sc.name)])
+    for sc, rc, step_ticks in pil_runs(d, precision, co, refs):
         row.pil_runs.append(rc)
-        ticks.append(traj.meta["step_ticks"])
+        ticks.append(step_ticks)
         w = rc.worst()
         if worst is None or w.relative > worst[0]:
             worst = (w.relative, f"{w.signal}, {sc.name}")
@@ -139,7 +161,8 @@ def measure(d, precision: str, build: Path, refs: dict) -> Row:
         row.m4_largest = max(t.largest_instructions for t in ticks)
     if d.spec.scenarios:
         sc = d.spec.scenarios[0]
-        exe = target.host_harness(d, sc, precision, folder / "host")
+        exe = (target.host_harness(d, sc, precision, folder / "host") if siso else
+               target_mimo.host_harness_mimo(d, sc, precision, d.spec.compensation, folder / "host"))
         row.instructions = target.callgrind_instructions(exe, name, sc.steps)
     return row
 
@@ -166,6 +189,8 @@ def markdown(rows: list[Row], float_checks: dict, designs: dict, stale: list[str
         "call on x86-64 (gcc -O2, `valgrind --tool=callgrind`, callees included, first scenario).",
         "PIL: the largest deviation from the Python reference over every scenario,",
         "relative to the signal's range (u, f_hat, y_true), and the tolerance it is held to.",
+        "A MIMO spec (issue 19; `firmware/target_mimo.py`) runs in the mode its `compensation` selects,",
+        "its signals per channel (`u_0`, `f_hat_2`, ...); its stack probe sweeps every output.",
         "",
         "| spec | precision | flash (B) | RAM (B) | state + out (B) | stack static (B) | stack measured (B) "
         "| M4 instructions / step (mean) | M4 longest step | instructions / step (host) | worst PIL deviation "
@@ -189,13 +214,19 @@ def markdown(rows: list[Row], float_checks: dict, designs: dict, stale: list[str
         w = rep.worst()
         xh = max((v for k, v in w.items() if k.startswith("xhat")), default=0.0)
         lines.append(f"| {name} | {float_amplification(designs[name]):.1f} | {rep.runs[0].tolerance:.3g} "
-                     f"| {w['u']:.2e} | {w['y_true']:.2e} | {w['f_hat']:.2e} | {xh:.2e} "
+                     f"| {worst_of(w, 'u'):.2e} | {worst_of(w, 'y_true'):.2e} | {worst_of(w, 'f_hat'):.2e} | {xh:.2e} "
                      f"| {sum(r.active_mismatches for r in rep.runs)} | {sum(r.ties_excused for r in rep.runs)} "
                      f"| {'pass' if rep.ok else 'FAIL'} |")
     if stale:
         lines += ["", "Note: generated/ differs from the render of: " + ", ".join(stale) + " (run `make generate`)."]
     lines += ["", END]
     return "\n".join(lines)
+
+
+def worst_of(worst: dict[str, float], signal: str) -> float:
+    """The worst relative deviation of ``signal``: itself (SISO), or over its channels ``signal_0``,
+    ``signal_1``, ... (MIMO)."""
+    return max(v for k, v in worst.items() if re.fullmatch(re.escape(signal) + r"(_\d+)?", k))
 
 
 def figures_json(rows: list[Row], designs: dict) -> str:
@@ -250,11 +281,12 @@ def main(argv: list[str] | None = None) -> int:
         if gen.exists() and gen.read_text() != render(d, d.spec.precision)[f"{name}.c"]:
             stale.append(name)
     refs = {(name, sc.name): simulate(d, sc, ftc=target.reference_ftc(d))
-            for name, d in designs.items() for sc in d.spec.scenarios}
+            for name, d in designs.items() if d.spec.is_siso for sc in d.spec.scenarios}
     jobs = [(d, p) for d in designs.values() for p in PRECISIONS]
     with ThreadPoolExecutor(max_workers=2) as pool:
         rows = list(pool.map(lambda job: measure(job[0], job[1], args.build, refs), jobs))
-    float_checks = {name: verify_design(d, precision="float") for name, d in designs.items()}
+    float_checks = {name: verify_design(d, precision="float") if d.spec.is_siso else verify_mimo(d, precision="float")
+                    for name, d in designs.items()}
 
     print(f"{'spec':<10} {'prec':<6} {'flash':>6} {'RAM':>4} {'st+out':>6} {'stack':>6} {'meas.':>6} "
           f"{'M4/step':>8} {'M4 max':>7} {'Ir/step':>8}  worst PIL deviation (tolerance)")

@@ -4,6 +4,7 @@
  *
  * Not part of the generated library. Built by firmware/target.py with
  *     -DPROBE_NAME=<name> -DPROBE_HEADER="<name>.h" -DPROBE_SCALE=<output span>
+ * and, for a MIMO controller (vector y_meas and y_ref), -DPROBE_NY=<p>,
  * and linked with <name>.o, firmware/startup.c and firmware/link.ld.
  *
  * The static figure of the report comes from -fstack-usage (.su) and the call
@@ -58,14 +59,37 @@ static uint32_t probe_depth(void)
     for (i = 0U; i < PROBE_SAMPLES; i++) {
         /* references and measurements from -scale to 2 scale: tracking, saturation at
          * both limits, supervisor switches */
+#ifdef PROBE_NY
+        /* a MIMO controller (issue 19): every output swept, each with its own phase */
+        PROBE_REAL_T y_ref[PROBE_NY];
+        PROBE_REAL_T y_meas[PROBE_NY];
+        uint32_t j;
+        for (j = 0U; j < (uint32_t)PROBE_NY; j++) {
+            y_ref[j] = (scale * (PROBE_REAL_T)(int32_t)(((i + 13U * j) / 40U) % 4U)) / (PROBE_REAL_T)2;
+            y_meas[j] = (scale * (PROBE_REAL_T)((int32_t)((i + 3U * j) % 7U) - 2)) / (PROBE_REAL_T)3;
+        }
+        PROBE_STEP(&probe_state, y_meas, y_ref, &probe_out);
+#else
         const PROBE_REAL_T y_ref = (scale * (PROBE_REAL_T)(int32_t)((i / 40U) % 4U)) / (PROBE_REAL_T)2;
         const PROBE_REAL_T y_meas = (scale * (PROBE_REAL_T)((int32_t)(i % 7U) - 2)) / (PROBE_REAL_T)3;
         PROBE_STEP(&probe_state, y_meas, y_ref, &probe_out);
+#endif
     }
     {
         /* the non-finite input path */
         volatile PROBE_REAL_T zero = (PROBE_REAL_T)0;
+#ifdef PROBE_NY
+        PROBE_REAL_T y_bad[PROBE_NY];
+        PROBE_REAL_T y_one[PROBE_NY];
+        uint32_t j;
+        for (j = 0U; j < (uint32_t)PROBE_NY; j++) {
+            y_bad[j] = zero / zero;
+            y_one[j] = (PROBE_REAL_T)1;
+        }
+        PROBE_STEP(&probe_state, y_bad, y_one, &probe_out);
+#else
         PROBE_STEP(&probe_state, zero / zero, (PROBE_REAL_T)1, &probe_out);
+#endif
     }
 
     for (i = 0U; i < PROBE_PAINT_WORDS; i++) {

@@ -267,11 +267,14 @@ def output_span(d: Design) -> float:
     return float(max(refs)) if refs and max(refs) > 0 else 1.0
 
 
-def stack_probe(d: Design, co: ControllerObject) -> ProbeResult:
-    """Measure ``<name>_step``'s real stack (and the sizes of the state and out types) under QEMU."""
+def stack_probe(d: Design, co: ControllerObject, span: float | None = None, outputs: int | None = None) -> ProbeResult:
+    """Measure ``<name>_step``'s real stack (and the sizes of the state and out types) under QEMU;
+    ``outputs``: p of a MIMO controller (vector arguments), ``span`` its output scale."""
     elf = co.folder / f"{co.name}_stack_probe.elf"
     flags = list(CROSS_WARNINGS) + [f"-DPROBE_NAME={co.name}", f'-DPROBE_HEADER="{co.name}.h"',
-                                    f"-DPROBE_SCALE={output_span(d)!r}"]
+                                    f"-DPROBE_SCALE={output_span(d) if span is None else span!r}"]
+    if outputs is not None:
+        flags.append(f"-DPROBE_NY={int(outputs)}")
     try:
         pil.cross_compile([STACK_PROBE_C, co.obj], [co.folder], elf, flags)
     except pil.CrossCompileError as exc:

@@ -110,3 +110,26 @@ def pil_check_mimo(d: MimoDesign, scenario: Scenario, ftc: str, precision: str, 
     tol, tie = tolerances(d, precision)  # type: ignore[arg-type]
     check = compare_mimo(py, got, d, tol, tie, magnitude=precision == "float", channels=PIL_CHANNELS)
     return MimoPilRun(got, target.pil.parse_step_ticks(res.stdout)), check
+
+
+def output_span_mimo(d: MimoDesign) -> float:
+    """The stack probe's output scale: the largest reference of the scenarios (as target.output_span)."""
+    refs = [float(np.max(np.abs(sc.reference_signal()))) for sc in d.spec.scenarios]
+    return max(refs) if refs and max(refs) > 0 else 1.0
+
+
+def stack_probe_mimo(d: MimoDesign, co: target.ControllerObject) -> target.ProbeResult:
+    """:func:`target.stack_probe` with vector y_meas and y_ref (firmware/stack_probe.c, PROBE_NY = p)."""
+    return target.stack_probe(d, co, span=output_span_mimo(d), outputs=d.mm.p)  # type: ignore[arg-type]
+
+
+def host_harness_mimo(d: MimoDesign, scenario: Scenario, precision: str, ftc: str, folder: Path) -> Path:
+    """The MIMO PIL harness and the controller built for the host (gcc, the strict flags), for callgrind."""
+    c_file, _ = target.write_sources(d, precision, folder)  # type: ignore[arg-type]
+    main_c = folder / f"{d.spec.name}_{scenario.name}_{ftc}_host_main.c"
+    main_c.write_text(environment().get_template("pil_mimo_main.c.j2").render(
+        pil_context_mimo(d, scenario, precision, ftc)))
+    exe = folder / f"{d.spec.name}_{scenario.name}_host"
+    target.checked([target.host_compiler(), *target.STRICT_FLAGS, *target.FLOAT_FLAGS, f"-I{folder}", str(main_c),
+                    str(c_file), "-o", str(exe), "-lm"], f"host build of {exe.name}")
+    return exe

@@ -44,7 +44,7 @@ def generate(spec: Spec, out: Path, verify: bool = True, force: bool = False, fi
     A gated design whose detector misses its own scenarios' faults is refused unless ``force``. A MIMO spec
     gets the MIMO library (:func:`generate_mimo`)."""
     if not spec.is_siso:
-        return generate_mimo(spec, out, verify)
+        return generate_mimo(spec, out, verify, firmware)
     d = design(spec)
     if d.detector is not None and not force:
         check_detectable(d, d.detector, calibration_plant(spec))
@@ -69,15 +69,17 @@ def generate(spec: Spec, out: Path, verify: bool = True, force: bool = False, fi
     return "\n".join(lines)
 
 
-def generate_mimo(spec: Spec, out: Path, verify: bool = True) -> str:
+def generate_mimo(spec: Spec, out: Path, verify: bool = True, firmware: Path | None = None) -> str:
     """``generate`` of a MIMO spec (issue 19): ``<name>.h``, ``<name>.c``, ``README.md``, ``design.json`` and
     the FMU's ``modelDescription.xml`` and ``<name>_fmi2.c``, verified against the Python reference
-    (mmdesign.verify_mimo) before anything is written; report.html is SISO only so far. The C is refused
+    (mmdesign.verify_mimo) before anything is written; report.html is SISO only so far. ``firmware``: the
+    firmware.json whose figures the README and the header quote (``make firmware`` measures the MIMO
+    specs of generated/ too). The C is refused
     (exit 3) where the spec uses what the MIMO C does not cover (mmdesign.codegen_mimo.refuse_uncovered),
     before the design."""
     refuse_uncovered_spec(spec)
     d = design(spec)
-    files = render(d)
+    files = render(d, firmware=firmware)
     files["design.json"] = design_json(d)
     library = {k: v for k, v in files.items() if k.endswith((".c", ".h"))}
     files.update(committed_sources(d))  # the FMU's description and FMI wrapper (mmdesign fmu builds the FMU)

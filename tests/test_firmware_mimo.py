@@ -73,3 +73,31 @@ def test_three_tank_pil_on_every_scenario(tmp_path, precision):
         run, check = target_mimo.pil_check_mimo(d, sc, "gated", precision, tmp_path, co)
         assert check.ok, (sc.name, check.worst())
         assert run.ticks.calls == sc.steps
+
+
+@pytest.mark.parametrize("precision", ["double", "float"])
+def test_mimo_stack_probe_sweeps_every_output_and_measures_the_stated_sizes(duo_gated, tmp_path, precision):
+    """`make firmware` of a MIMO spec: the stack probe with vector y_meas and y_ref (PROBE_NY = p) runs under
+    QEMU, measures at least the static figure's frames of <name>_step, and the sizes the header states."""
+    _tools()
+    from mmdesign.codegen_mimo import type_sizes_mimo
+
+    co = target.cross_object(duo_gated, precision, tmp_path)
+    probe = target_mimo.stack_probe_mimo(duo_gated, co)
+    stated = type_sizes_mimo(duo_gated, precision)
+    assert (probe.state, probe.out) == (stated["state"], stated["out"])
+    assert 0 < probe.stack < 8192 and probe.stack >= co.stack().bytes  # libm leaves on top of the static path
+
+
+def test_make_firmware_measures_the_committed_mimo_specs():
+    """firmware/report.py's default specs: specs/*.yaml and the MIMO specs with generated C (three_tank),
+    and its per-channel worst deviation of a MIMO report."""
+    sys.path.insert(0, str(ROOT / "firmware"))
+    import report  # noqa: E402  (firmware/report.py)
+
+    specs = report.default_specs()
+    assert THREE_TANK.resolve() in [p.resolve() for p in specs]
+    assert all((ROOT / "generated" / p.stem).is_dir() for p in specs if p.parent.name == "mimo")
+    worst = {"u_0": 1e-10, "u_1": 3e-10, "u_i": 9.0, "f_hat_0": 2e-11, "y_true_0": 0.0}
+    assert report.worst_of(worst, "u") == 3e-10 and report.worst_of(worst, "f_hat") == 2e-11
+    assert report.worst_of({"u": 5e-12, "y_true": 1e-12}, "u") == 5e-12

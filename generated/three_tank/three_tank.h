@@ -20,7 +20,9 @@
  * and 3 exponentials).
  * Memory: sizeof(three_tank_state_t) = 480 B, sizeof(three_tank_out_t) = 224 B (double, no padding:
  * the same on the host and on the Cortex-M4F); no .data, no .bss.
- * Stack and instruction figures: not measured for this spec (make firmware, then make generate).
+ * Cortex-M4F (make firmware, -O2, hard float, this spec): flash 12760 B, stack of three_tank_step()
+ * 520 B; 40448 instructions per step on the Cortex-M4 (mean over the PIL runs under
+ * QEMU -icount, the longest step 42480).
  * Not in this MIMO library (issue 19; the SISO library has them): the sensor-loss guard (a NaN or
  * infinite y_meas is not detected and propagates into the state: validate readings before the call),
  * three_tank_reset() and manual mode (three_tank_track()).

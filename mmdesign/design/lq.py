@@ -33,7 +33,8 @@ class LqGain:
 def dlqr(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: float) -> np.ndarray:
     """Discrete LQ gain K = (R + B'PB)^-1 B'PA, P from the discrete Riccati equation."""
     Bc = B.reshape(-1, 1)
-    P = solve_discrete_are(A, Bc, Q, np.array([[R]]))
+    with np.errstate(invalid="ignore"):  # scipy's balancing casts huge factors to int, unused (design/scaling.py)
+        P = solve_discrete_are(A, Bc, Q, np.array([[R]]))
     return np.linalg.solve(np.array([[R]]) + Bc.T @ P @ Bc, Bc.T @ P @ A)[0]
 
 

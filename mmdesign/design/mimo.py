@@ -81,7 +81,8 @@ def require_inputs(spec: Spec) -> None:
 
 def dlqr_mimo(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> np.ndarray:
     """Discrete LQ gain K = (R + B'PB)^-1 B'PA, P from the discrete Riccati equation (m x n)."""
-    P = solve_discrete_are(A, B, Q, R)
+    with np.errstate(invalid="ignore"):  # scipy's balancing casts huge factors to int, unused (design/scaling.py)
+        P = solve_discrete_are(A, B, Q, R)
     return np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
 
 
