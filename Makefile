@@ -6,8 +6,8 @@ STAMP := $(VENV)/.installed
 IDENTIFIED := specs/reactor_identified.yaml
 LINEARIZED := specs/reactor_linearized.yaml
 SPECS := $(sort $(wildcard specs/*.yaml) $(IDENTIFIED) $(LINEARIZED))
-# MIMO specs whose C is generated and committed (issue 19): the library and the FMU (no report.html yet);
-# they stay in specs/mimo/, outside the SISO tools that take specs/*.yaml (firmware, report, campaign)
+# MIMO specs whose C is generated and committed (issue 19): the library, the FMU and report.html;
+# they stay in specs/mimo/, outside the SISO tools that take specs/*.yaml (firmware, campaign: its own line)
 MIMO_SPECS := specs/mimo/three_tank.yaml
 # The design reports show the Cortex-M4F figures of the last `make firmware` run (docs/firmware.json).
 FIRMWARE_JSON := $(if $(wildcard docs/firmware.json),--firmware docs/firmware.json)
@@ -67,9 +67,13 @@ plots: $(STAMP)
 ## campaign: the fault-scenario suite of both examples, off/always/gated on the nonlinear reactor
 ## (docs/campaign.md, one plot per case), the supervisor before and after (every shipped example's
 ## scenarios with the locked-in supervisor it replaced), and the Monte Carlo studies of the reactor and the tank
-## over their declared uncertainty (docs/campaign/*_mc/, appended to docs/campaign.md)
+## over their declared uncertainty (docs/campaign/*_mc/, appended to docs/campaign.md); and on its own
+## line the MIMO specs' sensor-by-sensor fault suite, off/always/gated (docs/campaign_mimo.md, plots in
+## docs/campaign/mimo/)
 MC_RUNS ?= 500
+MIMO_CAMPAIGN := specs/mimo/three_tank.yaml specs/mimo/three_tank_plant.yaml specs/mimo/reactor2_plant.yaml
 campaign: $(STAMP)
+	$(PY) -m mmdesign campaign $(MIMO_CAMPAIGN) --quiet --out docs/campaign_mimo.md --plots docs/campaign/mimo
 	$(PY) -m mmdesign campaign specs/reactor_identified.yaml --runs $(MC_RUNS) --seed 1 --workers 2 --quiet --out docs/campaign/reactor_identified_mc
 	$(PY) -m mmdesign campaign specs/tank.yaml --runs $(MC_RUNS) --seed 1 --workers 2 --quiet --out docs/campaign/tank_mc
 	$(PY) -m mmdesign campaign specs/numerical.yaml specs/reactor.yaml specs/reactor_identified.yaml --out docs/campaign.md --plots docs/campaign --locked-in specs/numerical.yaml specs/reactor.yaml specs/reactor_identified.yaml specs/zones.yaml specs/tank.yaml specs/reactor_filtered.yaml specs/reactor_plant.yaml specs/reactor_linearized.yaml specs/tanks.yaml --before docs/campaign/before --studies docs/campaign/reactor_identified_mc docs/campaign/tank_mc

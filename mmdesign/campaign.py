@@ -51,7 +51,6 @@ def campaign_cases(d: Design) -> list[tuple[Scenario, str]]:
     mag = abs(faulted[0].fault.magnitude) if faulted else 0.1 * max(abs(v) for _, v in ref) or 0.1
     start = faulted[0].fault.start if faulted else steps // 2
     span = max(abs(v) for _, v in ref) or 1.0
-    period = max(steps / 8.0, 8.0)
     change = next((k for k, _ in ref if k > 0), steps // 2)
     x0 = tuple(0.2 * span / max(1.0, float(np.abs(m.C).sum())) * np.ones(m.n) for m in spec.partial_models)
 
@@ -59,15 +58,7 @@ def campaign_cases(d: Design) -> list[tuple[Scenario, str]]:
         return dataclasses.replace(base, name=name, fault=fault, noise_std=noise, seed=7, x0=x)
 
     step = FaultSignal("step", start, mag)
-    out = [
-        (case("step", step), f"sensor step of {mag:g} at k = {start}"),
-        (case("ramp", FaultSignal("ramp", start, mag, duration=max(1, steps // 6))),
-         f"ramp to {mag:g} over {max(1, steps // 6)} samples from k = {start}"),
-        (case("sine", FaultSignal("sine", start, mag, period=period)),
-         f"sinusoid of amplitude {mag:g}, period {period:g} samples, from k = {start}"),
-        (case("intermittent", FaultSignal("intermittent", start, mag, period=period, duty=0.3)),
-         f"fault of {mag:g} on 30% of every {period:g} samples from k = {start}"),
-    ]
+    out = [(case(name, fault), text) for name, fault, text in fault_shapes(start, mag, steps, f"{mag:g}")]
     for level in (0.005, 0.02, 0.05):
         out.append((case(f"step_noise_{level:g}", step, noise=level * span),
                     f"sensor step with noise std {level * span:.3g} ({100 * level:g}% of the reference)"))
@@ -75,6 +66,22 @@ def campaign_cases(d: Design) -> list[tuple[Scenario, str]]:
     out.append((case("fault_at_reference_change", FaultSignal("step", change, mag)),
                 f"sensor step at k = {change}, when the reference changes"))
     return out
+
+
+def fault_shapes(start: int, mag: float | tuple[float, ...], steps: int, size: str
+                 ) -> list[tuple[str, FaultSignal, str]]:
+    """(name, fault, description) of the campaign's fault shapes from ``start`` in a run of ``steps``:
+    a step, a ramp over steps/6, a sinusoid and an intermittent fault (30 % duty) of period
+    max(steps/8, 8); ``mag`` a number, or a list of q (a MIMO spec); ``size`` its text."""
+    period = max(steps / 8.0, 8.0)
+    ramp = max(1, steps // 6)
+    return [("step", FaultSignal("step", start, mag), f"sensor step of {size} at k = {start}"),
+            ("ramp", FaultSignal("ramp", start, mag, duration=ramp),
+             f"ramp to {size} over {ramp} samples from k = {start}"),
+            ("sine", FaultSignal("sine", start, mag, period=period),
+             f"sinusoid of amplitude {size}, period {period:g} samples, from k = {start}"),
+            ("intermittent", FaultSignal("intermittent", start, mag, period=period, duty=0.3),
+             f"fault of {size} on 30% of every {period:g} samples from k = {start}")]
 
 
 def _rms(x: np.ndarray) -> float:

@@ -376,8 +376,16 @@ def cmd_campaign(args: argparse.Namespace) -> int:
 
     from .outputs import check_output_dir, check_output_file
 
-    for path in args.spec:  # the campaign's loop is the generated C
-        _spec(path, siso="a MIMO campaign (it runs the generated C)")
+    from . import campaign_mimo_command as mimo
+
+    specs = [_spec(path) for path in args.spec]
+    mimo.check_kinds(args.spec, specs, args)
+    if args.out is None:
+        args.out = mimo.default_out(specs, args.runs)
+        if args.out is None:
+            raise UsageError("--out: --runs writes a folder (results.csv, summary.md, figures), expected --out DIR")
+    if not specs[0].is_siso and args.runs is not None:
+        _spec(args.spec[0], siso="the Monte Carlo campaign of a MIMO spec")
     if args.runs is not None:  # the Monte Carlo campaign: --out is a folder
         from .campaign_command import run
 
@@ -387,6 +395,8 @@ def cmd_campaign(args: argparse.Namespace) -> int:
         check_output_dir(args.out, "--out")
         return run(args, _plant_spec_of, lambda spec: _design(spec, args, 0))
     check_output_file(args.out, "--out")  # the scenario report: a file
+    if not specs[0].is_siso:
+        return mimo.run(args, args.spec, specs, lambda spec, i: _design(spec, args, i), _plant_spec_of)
     locked = [(path, _spec(path)) for path in (getattr(args, "locked_in", None) or ())]  # refused before any run
     before_dir = Path(args.before) if getattr(args, "before", None) else None
     if before_dir is not None and not (locked and before_dir.is_dir()):
@@ -465,7 +475,7 @@ def cmd_report(args: argparse.Namespace) -> int:
     from .outputs import atomic_file
     from .report import render_report
 
-    spec = _spec(args.spec, siso="MIMO C generation (the design report)")
+    spec = _spec(args.spec)
     out = Path(args.out) if args.out else Path("generated") / spec.name / "report.html"
     html = render_report(_design(spec, args), firmware=Path(args.firmware) if args.firmware else None)
     with atomic_file(out) as tmp:
@@ -717,9 +727,9 @@ def build_parser() -> argparse.ArgumentParser:
     c = verb("campaign", help="fault-scenario campaign with and without compensation; with --runs, the Monte "
                               "Carlo campaign over the plant's uncertainty")
     c.add_argument("spec", nargs="+")
-    c.add_argument("--out", metavar="FILE.md|DIR", default="docs/campaign.md",
-                   help="a .md file: the scenario report; a folder: the Monte Carlo campaign's results.csv, "
-                        "summary.md and figures (with --runs)")
+    c.add_argument("--out", metavar="FILE.md|DIR",
+                   help="a .md file: the scenario report (default docs/campaign.md, docs/campaign_mimo.md for MIMO "
+                        "specs); a folder: the Monte Carlo campaign's results.csv, summary.md and figures (with --runs)")
     _path(c, "--plots", kind="folder", metavar="DIR", help="one PNG per case in DIR")
     _path(c, "--plant", kind="input", metavar="PLANT_SPEC.yaml",
           help="run every listed spec's off/always/gated campaign against the plant: section of this spec "

@@ -72,9 +72,9 @@ def generate(spec: Spec, out: Path, verify: bool = True, force: bool = False, fi
 def generate_mimo(spec: Spec, out: Path, verify: bool = True, firmware: Path | None = None) -> str:
     """``generate`` of a MIMO spec (issue 19): ``<name>.h``, ``<name>.c``, ``README.md``, ``design.json`` and
     the FMU's ``modelDescription.xml`` and ``<name>_fmi2.c``, verified against the Python reference
-    (mmdesign.verify_mimo) before anything is written; report.html is SISO only so far. ``firmware``: the
-    firmware.json whose figures the README and the header quote (``make firmware`` measures the MIMO
-    specs of generated/ too). The C is refused
+    (mmdesign.verify_mimo) before anything is written, and when verified ``report.html``
+    (mmdesign.report_mimo). ``firmware``: the firmware.json whose figures the README, the header and the
+    report quote (``make firmware`` measures the MIMO specs of generated/ too). The C is refused
     (exit 3) where the spec uses what the MIMO C does not cover (mmdesign.codegen_mimo.refuse_uncovered),
     before the design."""
     refuse_uncovered_spec(spec)
@@ -91,6 +91,7 @@ def generate_mimo(spec: Spec, out: Path, verify: bool = True, firmware: Path | N
         lines.append(report.text())
         if not report.ok:
             raise VerifyError(report.text(), report)
+        files["report.html"] = render_report(d, report, firmware)
     with atomic_dir(out) as folder:
         for fname, text in sorted(files.items()):
             (folder / fname).write_text(text)
