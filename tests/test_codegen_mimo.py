@@ -230,7 +230,8 @@ def test_generate_verify_and_simulate_c_run_on_a_mimo_spec(tmp_path, capsys):
     spec.write_text(DUO)
     assert main(["generate", str(spec), "--out", str(tmp_path / "gen")]) == 0
     assert sorted(p.name for p in (tmp_path / "gen").iterdir()) == ["README.md", "design.json", "duo.c", "duo.h",
-                                                                     "duo_fmi2.c", "modelDescription.xml"]
+                                                                     "duo_fmi2.c", "modelDescription.xml",
+                                                                     "report.html"]
     out = capsys.readouterr().out
     assert "verified" in out and "MIMO: m = 2, p = 2, q = 2" in out
     assert main(["verify", str(spec)]) == 0
@@ -272,8 +273,9 @@ def test_committed_mimo_sources_are_not_stale(three_tank_d):
     fresh = render(three_tank_d, firmware=ROOT / "docs" / "firmware.json") | {"design.json": design_json(three_tank_d)} \
         | committed_sources(three_tank_d)
     folder = ROOT / "generated" / "three_tank"
-    # <name>.fmu is built there by make generate and ignored by git (.gitignore: generated/*/*.fmu)
-    assert sorted(p.name for p in folder.iterdir() if p.suffix != ".fmu") == sorted(fresh)
+    # <name>.fmu is built there by make generate and ignored by git (.gitignore: generated/*/*.fmu); report.html
+    # is checked against these sources by tests/test_campaign_mimo.py
+    assert sorted(p.name for p in folder.iterdir() if p.suffix != ".fmu") == sorted([*fresh, "report.html"])
     for fname, text in fresh.items():
         assert (folder / fname).read_text() == text, f"generated/three_tank/{fname} is stale: run make generate"
     assert "specs/mimo/three_tank.yaml" in (ROOT / "Makefile").read_text()

@@ -297,19 +297,6 @@ def test_gated_compensation_detects_and_isolates_each_fault_of_the_duo():
 
 # --------------------------------------------------------------------------- the command line
 
-@pytest.mark.parametrize("argv", [  # generate, verify, fmu and simulate --backend c run: tests/test_codegen_mimo.py
-    ["report", "{spec}", "--out", "{tmp}/r.html"],
-    ["campaign", "{spec}", "--out", "{tmp}/c.md"],
-])
-def test_every_c_and_plant_verb_refuses_a_mimo_spec_in_one_line(tmp_path, capsys, argv):
-    spec = tmp_path / "duo.yaml"
-    spec.write_text(DUO)
-    code = main([a.format(spec=spec, tmp=tmp_path) for a in argv])
-    err = capsys.readouterr().err.strip().splitlines()
-    assert code == 3 and len(err) == 1 and "is not implemented yet (issue 19)" in err[0], err
-    assert not any(p.name != "duo.yaml" for p in tmp_path.iterdir())  # nothing written
-
-
 def test_check_design_and_simulate_run_on_a_mimo_spec(tmp_path, capsys):
     spec = tmp_path / "duo.yaml"
     spec.write_text(DUO)
