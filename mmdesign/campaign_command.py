@@ -42,11 +42,31 @@ def _modes(text: list[str] | None) -> tuple[str, ...]:
     return tuple(out)
 
 
+def campaign_job(d, sources, scenarios: tuple, modes: tuple[str, ...], seed: int, settle: int, plant_spec):
+    """The :class:`mmdesign.campaign_engine.Job` of a design, as the command makes it (substeps 1, checked
+    later); a MIMO design's centers and u(-1) are m-vectors, with a dispersion per input and its tracked
+    outputs (issue 19)."""
+    from .campaign_engine import Job
+
+    spec = d.spec
+    camp = getattr(spec, "campaign", None)
+    if spec.is_siso:
+        shape: dict = dict(centers=tuple(float(c) for c in d.mm.centers), u_initial=float(spec.controller.u_initial))
+    else:
+        shape = dict(centers=tuple(tuple(float(v) for v in c) for c in d.mm.centers),
+                     u_initial=tuple(float(v) for v in np.broadcast_to(np.asarray(spec.controller.u_initial,
+                                                                                  dtype=float), (d.mm.m,))),
+                     sigma=tuple(float(v) for v in d.mm.sigma), tracked=tuple(int(j) for j in d.mm.tracked))
+    return Job(sources, tuple(scenarios), tuple(modes), seed, spec.sampling_time, 1, settle, plant_spec,
+               tuple(plant_spec.x0) if plant_spec is not None else None, tuple(spec.partial_models),
+               window=camp.window if camp is not None else None, **shape)
+
+
 def run(args: Any, load_plant_spec, make_design=None) -> int:
     """The command; ``load_plant_spec(path, spec, spec_path)`` reads --plant and ``make_design(spec)``
     designs (or reads --design) as every other verb does."""
-    from .campaign_engine import Job, check_substeps, execute, run_one, draw, signals
-    from .campaign_loop import COLUMNS, load, loop_sources, multimodel_plant_functions, nonlinear_plant_functions
+    from .campaign_engine import check_substeps, execute, run_one, draw
+    from .campaign_loop import load, loop_sources, multimodel_plant_functions, nonlinear_plant_functions
     from .campaign_report import Context, plot_histograms, plot_trajectory, summary_markdown, write_csv
     from .pipeline import design
     from .outputs import atomic_file
@@ -83,11 +103,8 @@ def run(args: Any, load_plant_spec, make_design=None) -> int:
     sources = loop_sources(d, funcs, f"y {units.y}, u {units.u}, time {units.time}")
     camp = getattr(spec, "campaign", None)
     settle = camp.settle if camp is not None and camp.settle is not None else spec.detector.settle
-    job = Job(sources, scenarios, modes, int(args.seed), spec.sampling_time, 1, settle, plant_spec,
-              tuple(plant_spec.x0) if plant_spec is not None else None, tuple(spec.partial_models),
-              tuple(float(c) for c in d.mm.centers), float(spec.controller.u_initial),
-              window=camp.window if camp is not None else None)
-    span = max(1.0, max(abs(v) for sc in scenarios for _, v in sc.reference))
+    job = campaign_job(d, sources, scenarios, modes, int(args.seed), settle, plant_spec)
+    span = max(1.0, max(float(np.max(np.abs(v))) for sc in scenarios for _, v in sc.reference))
     tol = args.rk_tolerance * span
     substeps, err = check_substeps(job, tol)
     job = dataclasses.replace(job, substeps=substeps)
@@ -117,9 +134,9 @@ def run(args: Any, load_plant_spec, make_design=None) -> int:
         plant_text = "The plant is the design's own multimodel, compiled with the generated controller."
     faulted = frozenset(sc.name for sc in scenarios if sc.fault is not None)
     from .campaign_engine import after_start
-    from .switching import settled_mask
+    from .campaign_engine import settled_samples
 
-    unsettled = frozenset(sc.name for sc in scenarios if not settled_mask(sc.reference_signal(), settle).any())
+    unsettled = frozenset(sc.name for sc in scenarios if not settled_samples(sc.reference_signal(), settle).any())
     ctx = Context(spec.name, args.runs, int(args.seed), modes, tuple((sc.name, getattr(sc, "description", "") or "")
                                                                     for sc in scenarios),
                   faulted, unsettled, tuple((n, dist.text()) for n, dist in (plant_spec.uncertainty if plant_spec
@@ -145,7 +162,13 @@ def run(args: Any, load_plant_spec, make_design=None) -> int:
         figures.append(f"hist_{metric}.png")
     with atomic_file(out / "worst_run.png") as tmp:
         values = ", ".join(f"{k} = {v:.4g}" for k, v in zip(job.parameters, w[4:4 + len(job.parameters)]))
-        plot_trajectory(ctx, traj, COLUMNS, f"{spec.name}: worst run (largest RMS {w[i_rms]:.4g} {units.y}): "
+        if job.mimo:
+            from .campaign_mimo_plots import plot_loop_trajectory_mimo
+
+            plot = plot_loop_trajectory_mimo
+        else:
+            plot = plot_trajectory
+        plot(ctx, traj, sources.columns, f"{spec.name}: worst run (largest RMS {w[i_rms]:.4g} {units.y}): "
                         f"run {w[0]}, {w[1]}, {w[2]}" + (f"; {values}" if values else ""), tmp.with_suffix(".png"))
         tmp.with_suffix(".png").replace(tmp)
     figures.append("worst_run.png")

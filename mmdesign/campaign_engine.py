@@ -29,6 +29,17 @@ Per-run figures (the columns of ``results.csv``), y the true output, y_c the ref
   disturbance's) start, to the end of the run without a window (NaN in a scenario with neither).
 
 A run whose plant state diverges has NaN figures from ``rms`` to ``peak`` and ``rms_after``.
+
+A MIMO spec (issue 19) runs the MIMO C in the same engine, y - y_c the vector of the tracked outputs'
+errors: ``rms``, ``rms_settled`` and ``rms_after`` are RMS over the samples and the tracked outputs
+together, ``peak`` the largest |y_j - y_c,j|, ``f_hat_rms`` the RMS over the samples and the faults;
+``detected`` and ``detection_delay`` are those of the faulted sensor's bit (with several faulted
+sensors, or none, of any bit), ``false_alarm`` counts the onsets of any bit; the dominant model is
+argmax mu(u(k-1)) in R^m. Its ``results.csv`` has these columns after the SISO ones
+(:data:`MIMO_METRICS`): ``isolated`` (1: the faulted sensor's bit is set at or after the fault's start
+and no other bit is; NaN without a single faulted sensor), ``wrong_bits`` (the mask of the other bits
+set at or after the start; every bit set, without a sensor fault), then ``rms_y<j>`` and
+``rms_after_y<j>`` per tracked output j.
 """
 from __future__ import annotations
 
@@ -39,7 +50,7 @@ from typing import Any, Callable, Iterable, Sequence
 
 import numpy as np
 
-from .campaign_loop import COLUMNS, LoopSources, load
+from .campaign_loop import COLUMNS, VECTOR_COLUMNS, LoopSources, load
 from .model import initial_plant_state
 from .reference import MODES, STATUS_SATURATED
 from .spec import FaultSignal, Scenario
@@ -48,6 +59,7 @@ from .switching import dominant_share, settled_mask
 METRICS = ("rms", "rms_settled", "peak", "detected", "detection_delay", "false_alarm", "f_hat_rms", "switches",
             "saturated_share", "dominant_share", "rms_after")  # results.csv's figures: extended at the end, never reordered
 INTEGER_METRICS = {"detected", "false_alarm", "switches"}
+MIMO_METRICS = ("isolated", "wrong_bits")  # then rms_y<j>, rms_after_y<j> per tracked output (Job.columns)
 MODE_NAMES = tuple(MODES)  # off, always, gated
 MAX_SUBSTEPS = 256
 _COL = {name: j for j, name in enumerate(COLUMNS)}
@@ -67,17 +79,32 @@ class Job:
     plant: Any  # the NonlinearPlantSpec drawn from, or None for the multimodel
     x0: tuple[float, ...] | None  # the plant's initial state (None: from each scenario's x0)
     models: tuple = ()  # the partial models, for the multimodel plant's x(0) (their initial_state)
-    centers: tuple[float, ...] = ()  # the activation centers (eq. (3)), for dominant_share (none: NaN)
-    u_initial: float = 0.0  # u(-1), the decision variable of the first sample
+    centers: tuple = ()  # the activation centers (eq. (3)), for dominant_share (none: NaN); m-tuples (MIMO)
+    u_initial: float | tuple[float, ...] = 0.0  # u(-1), the decision variable of the first sample
     window: int | None = None  # samples of rms_after (None: to the end of the run)
+    sigma: tuple[float, ...] = ()  # MIMO: the dispersion per input of the activations (eq. (3) in R^m)
+    tracked: tuple[int, ...] = (0,)  # the outputs with an integrator (their y_c is the reference)
+
+    @property
+    def mimo(self) -> bool:
+        return self.sources.columns != COLUMNS
 
     @property
     def parameters(self) -> tuple[str, ...]:
         return tuple(name for name, _ in self.plant.uncertainty) if self.plant is not None else ()
 
     @property
+    def metrics(self) -> tuple[str, ...]:
+        """The figures of a row: :data:`METRICS`, and for a MIMO loop :data:`MIMO_METRICS` and the
+        per-output RMS."""
+        if not self.mimo:
+            return METRICS
+        return (*METRICS, *MIMO_METRICS, *(f"rms_y{j}" for j in self.tracked),
+                *(f"rms_after_y{j}" for j in self.tracked))
+
+    @property
     def columns(self) -> tuple[str, ...]:
-        return ("run", "scenario", "mode", "seed", *self.parameters, *METRICS)
+        return ("run", "scenario", "mode", "seed", *self.parameters, *self.metrics)
 
 
 @dataclass(frozen=True)
@@ -129,28 +156,70 @@ def after_start(sc: Scenario) -> int | None:
     return int(dist.start) if dist is not None else None
 
 
-def metrics(rows: np.ndarray, status: int, sc: Scenario, settled: np.ndarray, centers: Sequence[float] = (),
-            u_initial: float = 0.0, window: int | None = None) -> dict[str, float]:
+def column(rows: np.ndarray, columns: Sequence[str], name: str, picks: Sequence[int] | None = None) -> np.ndarray:
+    """Signal ``name`` of recorded rows: the column of a SISO loop (1-D), the columns ``name_j`` of a
+    MIMO one (steps x width; ``picks``: only those j)."""
+    if tuple(columns) == COLUMNS:
+        return rows[:, _COL[name]]
+    idx = {c: i for i, c in enumerate(columns)}
+    if name not in VECTOR_COLUMNS:
+        return rows[:, idx[name]]
+    js = picks if picks is not None else [int(c.rsplit("_", 1)[1]) for c in columns
+                                           if c.rsplit("_", 1)[0] == name]
+    return rows[:, [idx[f"{name}_{j}"] for j in js]]
+
+
+def _onsets(on: np.ndarray) -> np.ndarray:
+    return np.nonzero(on & ~np.concatenate([[False], on[:-1]]))[0]
+
+
+def faulted_sensors(sc: Scenario) -> tuple[int, ...]:
+    """The faults j with a non-zero magnitude (a number: fault 0)."""
+    if sc.fault is None:
+        return ()
+    return tuple(int(j) for j in np.flatnonzero(np.atleast_1d(np.asarray(sc.fault.magnitude, dtype=float))))
+
+
+def metrics(rows: np.ndarray, status: int, sc: Scenario, settled: np.ndarray, centers: Sequence = (),
+            u_initial: float | Sequence[float] = 0.0, window: int | None = None, columns: Sequence[str] = COLUMNS,
+            tracked: Sequence[int] = (0,), sigma: Sequence[float] = ()) -> dict[str, float]:
     """The figures of one run from its recorded signals (see the module docstring); ``centers`` and
     ``u_initial`` name the dominant model of each sample (without centers, dominant_share is NaN);
-    ``window``: the samples of rms_after."""
-    y_ref, y = rows[:, _COL["y_ref"]], rows[:, _COL["y_true"]]
-    detected = rows[:, _COL["detected"]] > 0.5
-    onsets = np.nonzero(detected & ~np.concatenate([[False], detected[:-1]]))[0]
+    ``window``: the samples of rms_after; ``columns``, ``tracked`` and ``sigma`` those of a MIMO loop."""
+    mimo = tuple(columns) != COLUMNS
+    y_ref, y = column(rows, columns, "y_ref", tracked), column(rows, columns, "y_true", tracked)
+    mask = rows[:, list(columns).index("detected")]
     sensor = sc.fault is not None
+    faulted = faulted_sensors(sc)
+    any_bit = np.nan_to_num(mask) > 0.5
+    mine = ((np.nan_to_num(mask).astype(np.int64) >> faulted[0]) & 1) == 1 if (mimo and len(faulted) == 1) else any_bit
+    onsets = _onsets(any_bit)
     k0 = sc.fault.start if sensor else 0
-    after = onsets[onsets >= k0] if sensor else onsets
+    after = _onsets(mine)
+    after = after[after >= k0] if sensor else after
     err = y - y_ref
     if status:
         head = {"rms": math.nan, "rms_settled": math.nan, "peak": math.nan}
     else:
         s = err[settled]
         head = {"rms": _rms(err), "rms_settled": _rms(s), "peak": float(np.max(np.abs(s))) if len(s) else math.nan}
-    fe = (rows[:, _COL["f_hat"]] - rows[:, _COL["f"]])[k0:]
-    active = rows[:, _COL["active"]]
-    sat = (rows[:, _COL["status"]].astype(np.int64) & STATUS_SATURATED) != 0
+    fe = (column(rows, columns, "f_hat") - column(rows, columns, "f"))[k0:]
+    active = column(rows, columns, "active")
+    sat = (column(rows, columns, "status").astype(np.int64) & STATUS_SATURATED) != 0
     a = after_start(sc)
-    rms_after = math.nan if (status or a is None) else _rms(err[a:len(err) if window is None else a + window])
+    span = slice(a, len(err) if window is None else (a or 0) + window)
+    rms_after = math.nan if (status or a is None) else _rms(err[span])
+    extra: dict[str, float] = {}
+    if mimo:
+        bits = np.nan_to_num(mask).astype(np.int64)[k0:]
+        seen = int(np.bitwise_or.reduce(bits)) if len(bits) else 0
+        others = seen & ~sum(1 << j for j in faulted) if sensor else seen
+        extra = {"isolated": (int(bool(seen >> faulted[0] & 1) and others == 0) if len(faulted) == 1 else math.nan),
+                 "wrong_bits": int(others)}
+        for i, j in enumerate(tracked):
+            extra[f"rms_y{j}"] = math.nan if status else _rms(err[:, i])
+        for i, j in enumerate(tracked):
+            extra[f"rms_after_y{j}"] = math.nan if (status or a is None) else _rms(err[span, i])
     return {**head,
             "detected": int(len(after) > 0),
             "detection_delay": float(after[0] - k0) if (sensor and len(after)) else math.nan,
@@ -158,20 +227,58 @@ def metrics(rows: np.ndarray, status: int, sc: Scenario, settled: np.ndarray, ce
             "f_hat_rms": _rms(fe) if np.all(np.isfinite(fe)) else math.nan,
             "switches": int(np.count_nonzero(np.diff(active))),
             "saturated_share": float(np.mean(sat)),
-            "dominant_share": _dominant_share(rows, settled, centers, u_initial),
-            "rms_after": rms_after}
+            "dominant_share": _dominant_share(column(rows, columns, "active"), column(rows, columns, "u"), settled,
+                                              centers, u_initial, sigma),
+            "rms_after": rms_after, **extra}
 
 
-def _dominant_share(rows: np.ndarray, settled: np.ndarray, centers: Sequence[float], u_initial: float) -> float:
-    u = rows[:, _COL["u"]]
+def _dominant_share(active: np.ndarray, u: np.ndarray, settled: np.ndarray, centers: Sequence,
+                    u_initial: float | Sequence[float], sigma: Sequence[float] = ()) -> float:
     if not len(centers) or not np.all(np.isfinite(u)):
         return math.nan
-    return dominant_share(rows[:, _COL["active"]], u, u_initial, np.asarray(centers, dtype=float), settled)
+    if np.ndim(u) == 1:
+        return dominant_share(active, u, float(u_initial), np.asarray(centers, dtype=float), settled)  # type: ignore[arg-type]
+    return dominant_share_mimo(active, u, u_initial, centers, sigma, settled)
+
+
+def dominant_share_mimo(active: np.ndarray, u: np.ndarray, u_initial, centers, sigma, settled: np.ndarray) -> float:
+    """:func:`mmdesign.switching.dominant_share` with u(k-1) in R^m: the dominant model is argmax mu,
+    the nearest center in the distance scaled by sigma (eq. (3) in R^m); NaN without a settled sample."""
+    if not np.any(settled):
+        return math.nan
+    u = np.asarray(u, dtype=float)
+    u_prev = np.vstack([np.broadcast_to(np.asarray(u_initial, dtype=float), (u.shape[1],))[None, :], u[:-1]])
+    c, sg = np.asarray(centers, dtype=float), np.asarray(sigma, dtype=float)
+    dom = np.argmin(np.sum(((u_prev[:, None, :] - c[None, :, :]) / sg[None, None, :]) ** 2, axis=2), axis=1)
+    return float(np.mean(np.asarray(active)[settled] == dom[settled]))
+
+
+def settled_samples(y_ref: np.ndarray, settle: int) -> np.ndarray:
+    """:func:`mmdesign.switching.settled_mask` of a reference; of every tracked reference at once (all
+    settled) when ``y_ref`` is steps x p_t."""
+    if np.ndim(y_ref) == 1:
+        return settled_mask(y_ref, settle)
+    return np.all([settled_mask(y_ref[:, j], settle) for j in range(y_ref.shape[1])], axis=0)
+
+
+def mimo_signals(job: Job, sc: Scenario) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(y_c, f, d) of a MIMO loop: y_c steps x p (NaN where an output is not tracked), f steps x q, d steps x m."""
+    ny, nu, nf = job.sources.sizes
+    y_c, f, dist = signals(sc)
+    full = np.full((sc.steps, ny), np.nan)
+    full[:, list(job.tracked)] = np.asarray(y_c, dtype=float).reshape(sc.steps, -1)
+    return (full, np.broadcast_to(np.asarray(f, dtype=float).reshape(sc.steps, -1), (sc.steps, nf)),
+            np.broadcast_to(np.asarray(dist, dtype=float).reshape(sc.steps, -1), (sc.steps, nu)))
 
 
 def run_one(job: Job, dr: Draw, si: int, mode: str) -> tuple[np.ndarray, int]:
     """The recorded signals of one run, scenario and mode (the compiled loop)."""
     sc = job.scenarios[si]
+    if job.mimo:
+        y_ref, f, dist = mimo_signals(job, sc)
+        noise = sc.noise_std * np.random.default_rng(dr.noise_seed).standard_normal((sc.steps, job.sources.sizes[0]))
+        return load(job.sources).run(dr.p, initial_state(job, sc), job.substeps, job.T, y_ref, f, noise, dist,
+                                     MODES[mode])
     y_ref, f, dist = signals(sc)
     noise = sc.noise_std * np.random.default_rng(dr.noise_seed).standard_normal(sc.steps)
     return load(job.sources).run(dr.p, initial_state(job, sc), job.substeps, job.T, y_ref, f, noise, dist,
@@ -181,15 +288,16 @@ def run_one(job: Job, dr: Draw, si: int, mode: str) -> tuple[np.ndarray, int]:
 def run_chunk(job: Job, first: int, stop: int) -> list[tuple]:
     """The rows of runs first..stop-1: every scenario and mode, in (run, scenario, mode) order."""
     out = []
-    masks = [settled_mask(sc.reference_signal(), job.settle) for sc in job.scenarios]
+    masks = [settled_samples(sc.reference_signal(), job.settle) for sc in job.scenarios]
     for run in range(first, stop):
         dr = draw(job, run)
         for si, sc in enumerate(job.scenarios):
             for mode in job.modes:
                 rows, status = run_one(job, dr, si, mode)
-                m = metrics(rows, status, sc, masks[si], job.centers, job.u_initial, job.window)
+                m = metrics(rows, status, sc, masks[si], job.centers, job.u_initial, job.window,
+                            job.sources.columns, job.tracked, job.sigma)
                 out.append((run, sc.name, mode, dr.noise_seed, *(dr.values[k] for k in job.parameters),
-                            *(m[k] for k in METRICS)))
+                            *(m[k] for k in job.metrics)))
     return out
 
 
@@ -295,7 +403,8 @@ def check_substeps(job: Job, tolerance: float, runs: Iterable[int] = (0, 1, 2)) 
     sc = job.scenarios[0]
     nominal = Draw(-1, {}, np.array([v for _, v in job.plant.parameters]), 0)
     cases = [nominal] + [draw(job, r) for r in runs]
-    _, _, dist = signals(sc)
+    _, _, dist = mimo_signals(job, sc) if job.mimo else signals(sc)
+    cols = job.sources.columns
     reference = []
     M = 1
     while True:
@@ -307,16 +416,16 @@ def check_substeps(job: Job, tolerance: float, runs: Iterable[int] = (0, 1, 2)) 
                 worst = math.inf
                 break
             if len(reference) <= i:  # CVODES under the input sequence of the first trial's loop
-                u = rows[:, _COL["u"]] + dist
+                u = column(rows, cols, "u") + dist
                 spec = with_parameters(job.plant, dr.values) if dr.values else job.plant
                 spec = dataclasses.replace(spec, integrator=IntegratorSpec("cvodes", abstol=1e-12, reltol=1e-12))
                 reference.append((u, NonlinearPlant(spec, job.T)))
             u, plant = reference[i]
             _, y_cv = plant.simulate(u, np.array(job.x0))
-            rows_u = rows[:, _COL["u"]] + dist
+            rows_u = column(rows, cols, "u") + dist
             if not np.array_equal(rows_u, u):  # another step count changed the loop: compare the same inputs
                 _, y_cv = plant.simulate(rows_u, np.array(job.x0))
-            worst = max(worst, float(np.max(np.abs(rows[:, _COL["y_true"]] - y_cv))))
+            worst = max(worst, float(np.max(np.abs(column(rows, cols, "y_true") - y_cv))))
         if worst <= tolerance:
             return M, worst
         if M >= MAX_SUBSTEPS:

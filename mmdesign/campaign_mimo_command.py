@@ -75,8 +75,49 @@ def run(args: Any, paths: list[str], specs: list, make_design: Callable, plant_s
     if args.studies:
         from .campaign_report import studies_markdown
 
-        text = text.rstrip("\n") + "\n\n" + studies_markdown([Path(f) for f in args.studies], out.parent)
+        folders = [Path(f) for f in args.studies]
+        text = text.rstrip("\n") + "\n\n" + "\n".join(isolation_markdown(f, out.parent) for f in folders) \
+            + "\n" + studies_markdown(folders, out.parent)
     with atomic_file(out) as tmp:
         tmp.write_text(text.rstrip("\n") + "\n")
     print(f"wrote {out}")
     return 0
+
+
+def isolation_markdown(folder: Path, doc_dir: Path) -> str:
+    """The isolation over the drawn plants of a MIMO Monte Carlo study (its results.csv, the columns
+    ``isolated`` and ``wrong_bits`` of mmdesign.campaign_engine): per scenario and mode, the runs, the
+    isolated ones, those with a wrong bit or a false alarm, the detection delay and the RMS after."""
+    import csv
+
+    import numpy as np
+
+    with open(folder / "results.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    if not rows or "isolated" not in rows[0]:
+        return ""
+    rel = Path(os.path.relpath(folder, doc_dir)).as_posix()
+    per = [c for c in rows[0] if c.startswith("rms_after_y")]
+    lines = [f"## Isolation over the drawn plants: `{rel}`", "",
+             f"From `{rel}/results.csv` ({len({r['run'] for r in rows})} drawn plants and noise seeds). *Isolated*: "
+             "runs whose faulted sensor's bit is set at or after the fault's start and no other bit; *wrong bit*: "
+             "runs with another sensor's bit set from the start on (any bit, without a sensor fault); *false "
+             "alarm*: runs with a bit onset before the start. *Delay*: samples to the faulted sensor's bit, "
+             "median / max over the runs that detect. *RMS after y_j*: median over the runs, of y_j - y_c,j "
+             "from the fault's (or the disturbance's) start.", "",
+             "| scenario | mode | runs | isolated | wrong bit | false alarm | delay 50% / max | "
+             + " | ".join(f"RMS after y_{c[len('rms_after_y'):]}" for c in per) + " |",
+             "|---|---|---|---|---|---|---|" + "---|" * len(per)]
+    keys = list(dict.fromkeys((r["scenario"], r["mode"]) for r in rows))
+    for sc, mode in keys:
+        g = [r for r in rows if r["scenario"] == sc and r["mode"] == mode]
+        iso = [float(r["isolated"]) for r in g]
+        isolated = "-" if all(np.isnan(iso)) else str(int(np.nansum(iso)))
+        wrong = sum(1 for r in g if int(float(r["wrong_bits"])) != 0)
+        alarm = sum(1 for r in g if int(float(r["false_alarm"])) > 0)
+        d = np.array([float(r["detection_delay"]) for r in g])
+        d = d[np.isfinite(d)]
+        delay = f"{np.median(d):.0f} / {np.max(d):.0f}" if len(d) else "-"
+        after = " | ".join(f"{np.nanmedian([float(r[c]) for r in g]):.3f}" for c in per)
+        lines.append(f"| {sc} | {mode} | {len(g)} | {isolated} | {wrong} | {alarm} | {delay} | {after} |")
+    return "\n".join(lines) + "\n"

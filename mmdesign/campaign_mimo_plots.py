@@ -52,3 +52,43 @@ def plot_mimo_modes(d, runs: dict, path: Path, title: str, fault_start: int) -> 
     ax[0].set_title(title, fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=72)
+
+
+def plot_loop_trajectory_mimo(ctx, rows: np.ndarray, cols, title: str, path: Path) -> None:
+    """One Monte Carlo run of a MIMO loop (its recorded rows, mmdesign.campaign_loop.loop_columns): each
+    output and its reference, the inputs, each fault and its estimate, the detected bits and the applied
+    controller; time in the spec's unit."""
+    from .campaign_engine import column
+
+    t = np.arange(rows.shape[0]) * ctx.T
+    y_ref, y_true, y_meas = (column(rows, cols, n) for n in ("y_ref", "y_true", "y_meas"))
+    u, f, f_hat = (column(rows, cols, n) for n in ("u", "f", "f_hat"))
+    mask = np.nan_to_num(column(rows, cols, "detected")).astype(np.int64)
+    p = y_true.shape[1]
+    fig = Figure(figsize=(9, 2.0 * (p + 3)))
+    ax = fig.subplots(p + 3, 1, sharex=True)
+    for j in range(p):
+        if np.any(np.isfinite(y_ref[:, j])):
+            ax[j].plot(t, y_ref[:, j], "k--", lw=1, label="reference y_c")
+        ax[j].plot(t, y_true[:, j], lw=1.2, label="true output")
+        ax[j].plot(t, y_meas[:, j], lw=0.5, alpha=0.6, label="measured output")
+        ax[j].set_ylabel(f"y_{j} ({ctx.units_y})", fontsize=8)
+        ax[j].legend(fontsize=6)
+    for j in range(u.shape[1]):
+        ax[p].step(t, u[:, j], where="post", lw=1, label=f"u_{j}")
+    ax[p].set_ylabel(f"inputs ({ctx.units_u})", fontsize=8)
+    ax[p].legend(fontsize=6)
+    for j in range(f.shape[1]):
+        line, = ax[p + 1].plot(t, f[:, j], lw=1, label=f"f_{j}")
+        ax[p + 1].plot(t, f_hat[:, j], "--", lw=1, color=line.get_color(), label=f"f-hat_{j}")
+    ax[p + 1].set_ylabel(f"faults ({ctx.units_y})", fontsize=8)
+    ax[p + 1].legend(fontsize=6, ncol=2)
+    for j in range(f.shape[1]):
+        ax[p + 2].step(t, ((mask >> j) & 1) * 0.4 + 0.05 * j, where="post", lw=1, label=f"bit {j}")
+    ax[p + 2].step(t, column(rows, cols, "active"), where="post", lw=0.8, label="applied controller")
+    ax[p + 2].set_ylabel("bits, controller", fontsize=8)
+    ax[p + 2].legend(fontsize=6)
+    ax[p + 2].set_xlabel(f"time ({ctx.units_time})")
+    fig.suptitle(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)

@@ -384,8 +384,6 @@ def cmd_campaign(args: argparse.Namespace) -> int:
         args.out = mimo.default_out(specs, args.runs)
         if args.out is None:
             raise UsageError("--out: --runs writes a folder (results.csv, summary.md, figures), expected --out DIR")
-    if not specs[0].is_siso and args.runs is not None:
-        _spec(args.spec[0], siso="the Monte Carlo campaign of a MIMO spec")
     if args.runs is not None:  # the Monte Carlo campaign: --out is a folder
         from .campaign_command import run
 

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import math
 import re
 from pathlib import Path
 
@@ -96,6 +97,8 @@ def test_a_malformed_campaign_flag_on_a_mimo_spec_is_one_line_exit_2(tmp_path, c
         (["campaign", str(THREE_TANK), "--design", "a.json", "--design", "b.json", "--out", str(tmp_path / "c.md")],
          "--design"),
         (["campaign", str(THREE_TANK), "--out", str(tmp_path / "missing" / "c.md")], "--out"),
+        (["campaign", str(THREE_TANK), "--runs", "0", "--out", str(tmp_path / "mc")], "--runs: 0"),
+        (["campaign", str(THREE_TANK), "--runs", "2"], "--out: --runs writes a folder"),
     ]
     for argv, what in cases:
         code = main(argv)
@@ -120,13 +123,15 @@ def test_the_campaign_verb_writes_the_mimo_report_not_docs_campaign_md(tmp_path,
 
 def test_the_committed_mimo_campaign_is_the_makefiles():
     make = (ROOT / "Makefile").read_text()
-    assert "--out docs/campaign_mimo.md --plots docs/campaign/mimo" in make
+    assert "--out docs/campaign_mimo.md --plots docs/campaign/mimo --studies docs/campaign/three_tank_plant_mc" in make
+    assert (ROOT / "docs" / "campaign" / "three_tank_plant_mc" / "results.csv").is_file()
     text = (ROOT / "docs" / "campaign_mimo.md").read_text()
     for name in ("three_tank", "three_tank_plant", "reactor2_plant"):
         assert f"## {name}: off / always / gated compensation" in text
     for img in re.findall(r"\]\((campaign/mimo/[^)]+\.png)\)", text):
         assert (ROOT / "docs" / img).is_file(), img
     assert "campaign_mimo" not in (ROOT / "docs" / "campaign.md").read_text()
+    assert "## Isolation over the drawn plants: `campaign/three_tank_plant_mc`" in text
 
 
 def test_the_three_tank_report_holds_the_mimo_figures_and_is_of_the_committed_sources():
@@ -145,3 +150,74 @@ def test_the_three_tank_report_holds_the_mimo_figures_and_is_of_the_committed_so
     for j, name in enumerate(("fault_h1", "fault_h2", "fault_h3")):
         row = re.search(rf"<tr><td>{name}</td><td>sensor {j}</td>.*?</tr>", iso).group(0)
         assert f"<td>{j} (k = 300" in row and "<td>none</td>" in row and 'class="pass">yes' in row, row
+
+
+# --------------------------------------------------------------------------- the Monte Carlo campaign
+
+
+def _mc_job(d, plant_spec, modes=("off", "always", "gated"), seed=3):
+    from mmdesign.campaign_command import campaign_job, scenarios_of
+    from mmdesign.campaign_loop import loop_sources, multimodel_plant_functions, nonlinear_plant_functions
+
+    funcs = nonlinear_plant_functions(plant_spec) if plant_spec is not None else multimodel_plant_functions(d)
+    return campaign_job(d, loop_sources(d, funcs), scenarios_of(d.spec), modes, seed, d.spec.detector.settle,
+                        plant_spec)
+
+
+def test_the_mimo_compiled_loop_is_the_reference_loop(three_tank):
+    """The engine's compiled loop (the MIMO C and the multimodel in CasADi C) against simulate_mimo, the
+    Python reference, with the same noise: the same loop up to rounding, the same active and bits."""
+    from mmdesign.campaign_engine import column, draw, run_one
+    from mmdesign.reference_mimo import simulate_mimo
+
+    job = _mc_job(three_tank, None)
+    assert job.mimo and job.sources.sizes == (3, 2, 3)
+    for si in (1, 3):  # the h1 and the h3 sensor's step
+        sc = job.scenarios[si]
+        rows, status = run_one(job, dataclasses.replace(draw(job, 0), noise_seed=sc.seed), si, "gated")
+        tr = simulate_mimo(three_tank, sc, "gated")
+        assert status == 0
+        cols = job.sources.columns
+        for name in ("y_true", "y_meas", "u", "f_hat"):
+            ref = getattr(tr, name)
+            assert np.max(np.abs(column(rows, cols, name) - ref)) <= 1e-9 * max(1.0, np.ptp(ref)), name
+        assert np.array_equal(column(rows, cols, "active"), tr.active)
+        assert np.array_equal(column(rows, cols, "detected"), tr.detected)
+
+
+def test_mimo_run_figures_name_the_faulted_sensor_and_the_wrong_bits(three_tank):
+    from mmdesign.campaign_engine import draw, metrics, run_one, settled_samples
+
+    job = _mc_job(three_tank, None, modes=("gated",))
+    dr = draw(job, 0)
+    for si, sc in enumerate(job.scenarios):
+        rows, status = run_one(job, dr, si, "gated")
+        m = metrics(rows, status, sc, settled_samples(sc.reference_signal(), job.settle), job.centers, job.u_initial,
+                    job.window, job.sources.columns, job.tracked, job.sigma)
+        assert set(job.metrics) <= set(m) and "rms_after_y1" in job.metrics
+        assert m["wrong_bits"] == 0 and m["false_alarm"] == 0, (sc.name, m)
+        if sc.fault is not None:
+            assert m["isolated"] == 1 and m["detected"] == 1 and m["detection_delay"] <= 10, (sc.name, m)
+        else:
+            assert math.isnan(m["isolated"]) and m["detected"] == 0
+
+
+@pytest.mark.slow
+def test_mimo_monte_carlo_on_dask_gives_the_in_process_rows_and_isolates_on_drawn_plants(tmp_path):
+    """three_tank_plant.yaml over its declared uncertainty (+-5% on the outflow coefficients): a local
+    Dask cluster of 2 workers on 127.0.0.1 gives the rows of the in-process run, bit for bit; on every
+    drawn plant each sensor step is isolated to its bit and the leak sets none."""
+    from mmdesign.campaign_engine import execute
+
+    spec = load_spec(THREE_TANK_PLANT)
+    d = design(spec)
+    job = _mc_job(d, spec.plant, modes=("gated",))
+    here = execute(job, 6)
+    there = execute(job, 6, workers=2, chunk=2)
+    assert [tuple(map(repr, r)) for r in here] == [tuple(map(repr, r)) for r in there]
+    idx = {c: i for i, c in enumerate(job.columns)}
+    for r in here:
+        if r[idx["scenario"]].startswith("fault_h"):
+            assert r[idx["isolated"]] == 1 and r[idx["detection_delay"]] <= 10, r
+        else:
+            assert r[idx["wrong_bits"]] == 0 and r[idx["false_alarm"]] == 0, r

@@ -149,13 +149,6 @@ def test_a_mimo_plant_given_to_a_siso_spec_is_refused(tmp_path, capsys):
     assert not (tmp_path / "r.csv").exists()
 
 
-def test_the_campaign_of_a_mimo_plant_is_refused_in_one_line(tmp_path, capsys):
-    code = main(["campaign", str(TANKS), "--out", str(tmp_path / "c.md")])
-    err = capsys.readouterr().err.strip().splitlines()
-    assert code == 3 and len(err) == 1 and "not implemented yet (issue 19)" in err[0]
-    assert not (tmp_path / "c.md").exists()
-
-
 # --------------------------------------------------------------------------- the three-tank on its plant
 
 @pytest.fixture(scope="module")
