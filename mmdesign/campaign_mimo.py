@@ -32,9 +32,7 @@ import numpy as np
 
 from . import progress
 from .campaign import MODE_NAMES, PLANT_SEEDS, fault_shapes, plant_cases
-from .model_mimo import activations_mimo
 from .spec import FaultSignal, Scenario, Spec
-from .switching import settled_mask
 
 ESTIMATE_SETTLE = 50  # samples after the fault's start from which the f-hat error is taken (issue 19: "after 50")
 END_WINDOW = 50  # samples at the end of a run over which the end error is taken
@@ -95,15 +93,12 @@ def start_of(sc: Scenario) -> int:
 
 def dominant_share_mimo(d, run) -> float:
     """Share of the settled samples (every tracked reference constant for ``detector.settle``) on which
-    the applied controller is argmax mu(u(k-1)) (eq. (3) in R^m); NaN without a settled sample."""
-    settle = d.spec.detector.settle
-    mask = np.all([settled_mask(run.y_ref[:, j], settle) for j in range(run.y_ref.shape[1])], axis=0)
-    if not np.any(mask):
-        return float("nan")
-    u0 = np.broadcast_to(np.asarray(d.spec.controller.u_initial, dtype=float), (d.mm.m,))
-    u_prev = np.vstack([u0[None, :], run.u[:-1]])
-    dom = np.array([int(np.argmax(activations_mimo(u, d.mm.centers, d.mm.sigma))) for u in u_prev])
-    return float(np.mean(run.active[mask] == dom[mask]))
+    the applied controller is argmax mu(u(k-1)) (eq. (3) in R^m); NaN without a settled sample. The
+    Monte Carlo engine's figure (:func:`mmdesign.campaign_engine.dominant_share_mimo`)."""
+    from .campaign_engine import dominant_share_mimo as share, settled_samples
+
+    return share(run.active, run.u, d.spec.controller.u_initial, d.mm.centers, d.mm.sigma,
+                 settled_samples(run.y_ref, d.spec.detector.settle))
 
 
 def bit_onsets(detected: np.ndarray, j: int) -> np.ndarray:
