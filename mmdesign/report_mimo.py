@@ -30,7 +30,7 @@ GRID = 401  # points of the activation figure
 
 
 def controllers_mimo(d) -> list[dict]:
-    na = "n/a (MIMO)"
+    na = "n/a"
     return [{"name": name, "K": value_text(b.K), "poles": ", ".join(fmt_complex(p) for p in b.poles),
              "rho": fmt(float(np.max(np.abs(b.poles)))), "gm": na, "gm_db": "-", "w_gm": na, "pm": na, "w_pm": na,
              "sm": na} for b, name in zip(d.bank, model_names(d))]
