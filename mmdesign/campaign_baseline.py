@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .campaign import CaseResult, PlantCaseResult
 from .reference import Trajectory, simulate
 from .spec import Spec, SupervisorSpec
 from .switching import of_run, settled_mask
@@ -47,13 +48,26 @@ class Comparison:
 
     def worse(self) -> tuple[str, ...]:
         """The figures that are worse after than before (see :data:`WORSE`, :data:`FLOOR`)."""
-        return tuple(name for name, b, a in zip(FIGURES, self.before, self.after)
-                     if a > b * (1 + WORSE) and a > FLOOR * self.span)
+        return worse(FIGURES, self.before, self.after, self.span)
+
+
+def worse(names, before, after, span: float) -> tuple[str, ...]:
+    """The ``names`` whose figure ``after`` is worse than ``before``: more than :data:`WORSE` above it
+    and above :data:`FLOOR` of ``span`` (the reference's size). The one rule of both before/after tables."""
+    return tuple(name for name, b, a in zip(names, before, after) if a > b * (1 + WORSE) and a > FLOOR * span)
 
 
 def locked_in(spec: Spec) -> Spec:
     """``spec`` with the supervisor it had before: :data:`LOCKED_IN`."""
     return dataclasses.replace(spec, supervisor=LOCKED_IN)
+
+
+def before_spec(spec: Spec, before: Spec | None = None) -> Spec:
+    """The locked-in loop of ``spec``: ``before`` (the spec as shipped before) on ``spec``'s scenarios and
+    campaign: section, or, without one, :func:`locked_in` of ``spec``."""
+    if before is None:
+        return locked_in(spec)
+    return dataclasses.replace(before, scenarios=spec.scenarios, campaign=spec.campaign)
 
 
 def _rms(x: np.ndarray) -> float:
@@ -71,8 +85,7 @@ def compare(spec: Spec, plant=None, before: Spec | None = None) -> list[Comparis
     :func:`locked_in` of ``spec``), run on ``spec``'s scenarios."""
     from .pipeline import design
 
-    old = locked_in(spec) if before is None else dataclasses.replace(before, scenarios=spec.scenarios)
-    after, before_d = design(spec), design(old)
+    after, before_d = design(spec), design(before_spec(spec, before))
     before = before_d
     modes = ("off", "always") + (("gated",) if after.detector is not None else ())
     plants = (("multimodel", None),) + ((("plant", plant),) if plant is not None else ())
@@ -134,3 +147,85 @@ def supervisor_text(spec: Spec) -> str:
     keys = ("criterion", "transfer", *sorted(required), *sorted(optional))
     return "{" + ", ".join(f"{k}: {v:g}" if not isinstance(v := getattr(sup, k), str) else f"{k}: {v}"
                            for k in keys) + "}"
+
+
+# ---------------------------------------------------------------------------------------------
+# The fault-compensation tables (mmdesign.campaign), run with the locked-in loop too
+
+CASE_FIGURES = ("tracking RMS, FTC", "tracking RMS, no FTC", "peak deviation, FTC", "peak deviation, no FTC",
+                "f-hat RMS")
+COMPENSATION_HEADING = "## Fault compensation: before and after"
+
+
+@dataclass(frozen=True)
+class CaseComparison:
+    """One case (and, on a plant, one mode) of the fault-compensation tables, before and after: the
+    figures ``names``, compared by :func:`worse`."""
+
+    spec: str
+    case: str
+    mode: str  # "" for a multimodel case (its figures hold both modes); off, always or gated on a plant
+    names: tuple[str, ...]
+    before: tuple[float, ...]
+    after: tuple[float, ...]
+    span: float
+
+    def worse(self) -> tuple[str, ...]:
+        return worse(self.names, self.before, self.after, self.span)
+
+
+def _case_figures(r: CaseResult) -> tuple[float, ...]:
+    return r.rms_ftc, r.rms_nominal, r.peak_ftc, r.peak_nominal, r.f_hat_rms
+
+
+def compare_cases(before: list[CaseResult], after: list[CaseResult], span: float) -> list[CaseComparison]:
+    """The cases of :func:`mmdesign.campaign.run_campaign`, before and after, paired by name."""
+    old = {r.case: r for r in before}
+    return [CaseComparison(r.spec, r.case, "", CASE_FIGURES, _case_figures(old[r.case]), _case_figures(r), span)
+            for r in after]
+
+
+def _plant_figures(r: PlantCaseResult) -> tuple[float, ...]:
+    delay = float("nan") if not r.sensor_fault else (float("inf") if r.delay is None else float(r.delay))
+    return (*r.rms.values(), r.rms_fault, r.f_hat_rms, delay, float(r.false_alarms))
+
+
+def compare_plant_cases(before: list[PlantCaseResult], after: list[PlantCaseResult],
+                        span: float) -> list[CaseComparison]:
+    """The cases and modes of :func:`mmdesign.campaign.run_plant_campaign`, before and after (a detection
+    delay: samples, infinite when not detected on some seed; the false alarms: a count)."""
+    old = {(r.case, r.mode): r for r in before}
+    return [CaseComparison("", r.case, r.mode, (*(f"RMS {ph}" for ph in r.rms), "RMS after", "f-hat error",
+                                                 "detection delay", "false alarms"),
+                           _plant_figures(old[(r.case, r.mode)]), _plant_figures(r), span) for r in after]
+
+
+def _cell(x: float) -> str:
+    return "-" if np.isnan(x) else ("not detected" if np.isinf(x) else f"{x:.4g}")
+
+
+def cases_markdown(sections: list[tuple[str, str, list[CaseComparison]]]) -> str:
+    """The section of docs/campaign.md that runs the tables above with the locked-in loop too;
+    ``sections``: (title, which specs were compared, rows)."""
+    lines = [COMPENSATION_HEADING, "",
+             "The fault-compensation tables above (the cases built from each spec's first scenario; on the plant, "
+             "the spec's campaign scenarios over the same noise seeds, off / always / gated), run again with the "
+             "locked-in loop of \"Supervisor: before and after\" (*before*: the spec as shipped before, "
+             "docs/campaign/before/<name>.yaml, else the spec with the locked-in supervisor) and with the spec "
+             f"(*after*, the figures above). *Worse*: the rule of that section, a figure more than {100 * WORSE:g}% "
+             f"above before and above {FLOOR:g} of the reference's size (a detection delay: samples, 'not "
+             "detected' on some seed counting as the worst; false alarms: a count).", ""]
+    for title, what, rows in sections:
+        if not rows:
+            continue
+        names = rows[0].names
+        mode = bool(rows[0].mode)
+        lines += [f"### {title}", "", what, "",
+                  "| case | " + ("mode | " if mode else "") + " | ".join(f"{n}, before | after" for n in names)
+                  + " | worse |", "|---|" + ("---|" if mode else "") + "---|---|" * len(names) + "---|"]
+        for r in rows:
+            cells = " | ".join(f"{_cell(b)} | {_cell(a)}" for b, a in zip(r.before, r.after))
+            lines.append(f"| {r.case} | " + (f"{r.mode} | " if mode else "") + f"{cells} | "
+                         f"{', '.join(r.worse()) or '-'} |")
+        lines.append("")
+    return "\n".join(lines)

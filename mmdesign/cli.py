@@ -407,7 +407,7 @@ def cmd_campaign(args: argparse.Namespace) -> int:
         raise UsageError(f"--studies: {missing[0]} has no summary.md, expected a folder written by "
                          "campaign --runs N --out DIR")
 
-    from .campaign import plant_report_markdown, report_markdown, run_campaign, run_plant_campaign
+    from .campaign import plant_cases, plant_report_markdown, report_markdown, run_campaign, run_plant_campaign
     from .outputs import atomic_file
 
     plots = Path(args.plots) if args.plots else None
@@ -416,11 +416,28 @@ def cmd_campaign(args: argparse.Namespace) -> int:
     if args.design and len(args.design) != len(args.spec):
         raise UsageError(f"--design: given {len(args.design)} time(s) for {len(args.spec)} spec(s); give one "
                          "--design per spec, in the same order, or none")
-    results, parts = [], []
+    from .campaign_baseline import before_spec, compare_cases, compare_plant_cases, locked_in, supervisor_text
+    from .pipeline import design
+
+    locked_names = {s.name for _, s in locked}
+
+    def against(spec) -> tuple[object, str]:
+        """The locked-in loop the tables above are run with too (see campaign_baseline), and what it is."""
+        old = before.get(spec.name)
+        return before_spec(spec, old[1] if old else None), (
+            f"`{old[0].as_posix()}`, supervisor `{supervisor_text(old[1])}`" if old
+            else f"the spec with supervisor `{supervisor_text(locked_in(spec))}`")
+
+    results, parts, cases = [], [], []
     for i, path in enumerate(args.spec):
         spec = _spec(path)
+        span = max((abs(v) for sc in spec.scenarios[:1] for _, v in sc.reference), default=0.0) or 1.0
         if not args.plant and spec.plant is None:
-            results += run_campaign(_design(spec, args, i), plots)
+            results += (now := run_campaign(_design(spec, args, i), plots))
+            if spec.name in locked_names:
+                old, what = against(spec)
+                cases.append((spec.name, f"After: `{path}`. Before: {what}.",
+                              compare_cases(run_campaign(design(old)), now, span)))
             continue
         plant = _plant_of(args.plant or path, spec, path)
         if spec.compensation != "gated":  # the comparison needs a calibrated detector
@@ -431,6 +448,13 @@ def cmd_campaign(args: argparse.Namespace) -> int:
                              "a gated design")
         rows = run_plant_campaign(d, plant, plots)
         parts.append(plant_report_markdown(rows, spec, prefix))
+        if spec.name in locked_names:
+            old, what = against(spec)
+            old = dataclasses.replace(old, compensation="gated")
+            span = max(abs(v) for sc in plant_cases(spec) for _, v in sc.reference)
+            cases.append((f"{spec.name} on its nonlinear plant", f"After: `{path}`. Before: {what}.",
+                          [dataclasses.replace(r, spec=spec.name)
+                           for r in compare_plant_cases(run_plant_campaign(design(old), plant), rows, span)]))
         for r in rows:
             delay = "-" if r.delay is None else r.delay
             print(f"{spec.name:>12} {r.case:<14} {r.mode:<7} RMS " + " ".join(f"{v:.3f}" for v in r.rms.values())
@@ -439,7 +463,7 @@ def cmd_campaign(args: argparse.Namespace) -> int:
     text = report_markdown(results, prefix) if results else "# Fault-scenario campaign\n"
     text = "\n".join([text] + parts)
     if locked:
-        from .campaign_baseline import compare, locked_in, markdown, supervisor_text
+        from .campaign_baseline import compare, markdown
 
         rows, sups = [], {}
         for path, spec in locked:
@@ -453,6 +477,14 @@ def cmd_campaign(args: argparse.Namespace) -> int:
         for r in rows:
             if r.worse():
                 print(f"{r.spec:>12} {r.scenario:<16} {r.plant:<10} {r.mode:<7} worse than locked-in: "
+                      + ", ".join(r.worse()))
+    if cases:
+        from .campaign_baseline import cases_markdown
+
+        text = text.rstrip("\n") + "\n\n" + cases_markdown(cases)
+        for _, _, rows in cases:
+            for r in (r for r in rows if r.worse()):
+                print(f"{r.spec:>12} {r.case:<26} {r.mode:<7} compensation worse than locked-in: "
                       + ", ".join(r.worse()))
     if args.studies:
         from .campaign_report import studies_markdown

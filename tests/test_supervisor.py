@@ -454,3 +454,32 @@ def test_retuned_paper_and_jacobian_reactors_are_no_worse_than_as_shipped_before
     for sc in spec.scenarios:
         tr = simulate(d, sc, "gated", plant=plant)
         assert tr.detected is not None and int(np.argmax(tr.detected > 0)) == sc.fault.start, sc.name
+
+
+# --------------------------------------------------------------------------- the fault-compensation table, before and after
+
+def test_the_compensation_table_marks_worse_by_the_before_after_rule():
+    """One rule for both tables (campaign_baseline.worse): more than 0.1% above before and above 1e-5 of
+    the reference's size; a detection lost on some seed is the worst delay; NaN (no such figure) is not."""
+    from mmdesign.campaign import CaseResult, PlantCaseResult
+    from mmdesign.campaign_baseline import CASE_FIGURES, cases_markdown, compare_cases, compare_plant_cases
+
+    def case(name, rms_ftc, peak_ftc):
+        return CaseResult("s", name, "what", rms_ftc, 0.1, peak_ftc, 0.1, 1e-3, 2, 1.0)
+
+    before = [case("a", 0.0100, 1e-16), case("b", 0.0100, 1e-16)]
+    after = [case("a", 0.01001, 2e-16), case("b", 0.01002, 1e-16)]  # a: +0.1% (not worse), b: +0.2%
+    rows = compare_cases(before, after, 0.3)
+    assert [r.worse() for r in rows] == [(), (CASE_FIGURES[0],)]  # the peaks are below the floor
+    text = cases_markdown([("s", "After: x. Before: y.", rows)])
+    assert "| b | 0.01 | 0.01002 | 0.1 | 0.1 |" in text and text.rstrip().endswith("| tracking RMS, FTC |")
+
+    def plant(mode, delay, alarms, after_rms):
+        return PlantCaseResult("step", "", mode, True, {"hold": 1.0}, after_rms, delay, alarms, 0.2, 3.0, 1.0)
+
+    rows = compare_plant_cases([plant("gated", 2, 0, 0.5), plant("off", None, 0, 0.5)],
+                               [plant("gated", None, 1, 0.5), plant("off", None, 0, 0.4)], 35.0)
+    assert rows[0].names == ("RMS hold", "RMS after", "f-hat error", "detection delay", "false alarms")
+    assert [r.worse() for r in rows] == [("detection delay", "false alarms"), ()]
+    assert "| step | gated | 1 | 1 | 0.5 | 0.5 | 0.2 | 0.2 | 2 | not detected | 0 | 1 |" in cases_markdown(
+        [("s", "", rows)])
