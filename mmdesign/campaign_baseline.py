@@ -79,14 +79,14 @@ def _figures(tr: Trajectory, start: int, settled: np.ndarray) -> tuple[float, ..
     return _rms(err), _rms(err[start:]), _rms(err[settled])
 
 
-def compare(spec: Spec, plant=None, before: Spec | None = None) -> list[Comparison]:
+def compare(spec: Spec, plant=None, before: Spec | None = None, designs=None) -> list[Comparison]:
     """Every scenario x plant x mode of ``spec``, before and after; ``plant`` is the spec's ``plant:``
     section as a plant (or None: the multimodel only); ``before`` the spec as shipped before (default:
-    :func:`locked_in` of ``spec``), run on ``spec``'s scenarios."""
+    :func:`locked_in` of ``spec``), run on ``spec``'s scenarios; ``designs``: the designs (after, before)
+    of ``spec`` and :func:`before_spec`, when already made (default: designed here)."""
     from .pipeline import design
 
-    after, before_d = design(spec), design(before_spec(spec, before))
-    before = before_d
+    after, before = designs if designs is not None else (design(spec), design(before_spec(spec, before)))
     modes = ("off", "always") + (("gated",) if after.detector is not None else ())
     plants = (("multimodel", None),) + ((("plant", plant),) if plant is not None else ())
     out = []

@@ -456,6 +456,86 @@ def test_retuned_paper_and_jacobian_reactors_are_no_worse_than_as_shipped_before
         assert tr.detected is not None and int(np.argmax(tr.detected > 0)) == sc.fault.start, sc.name
 
 
+# --------------------------------------------------------------------------- numerical, reactor_identified, reactor: against the locked-in loop
+
+def _before(name):
+    """The spec as shipped before (docs/campaign/before/<name>.yaml), or None: the spec itself with the
+    locked-in supervisor (campaign_baseline.before_spec)."""
+    path = ROOT / "docs" / "campaign" / "before" / f"{name}.yaml"
+    return load_spec(path) if path.is_file() else None
+
+
+@pytest.fixture(scope="module")
+def locked_reactor(gated_reactor):
+    """The identified reactor's locked-in loop (its own spec with the locked-in supervisor, gated)."""
+    from mmdesign.campaign_baseline import before_spec
+    from mmdesign.pipeline import design
+
+    d, _ = gated_reactor
+    old = design(before_spec(d.spec, _before(d.spec.name)))
+    assert old.detector is not None and old.spec.supervisor.criterion == "fictitious_reference"
+    return old
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["numerical", "reactor_identified"])
+def test_with_compensation_no_row_of_the_before_after_table_is_worse(request, design_of, name):
+    """docs/campaign.md, "Supervisor: before and after": with compensation (always, gated), every scenario
+    of the spec, on the multimodel and on its plant:, is no worse than the locked-in loop by the table's
+    own rule (0.1%, campaign_baseline.worse). Without it, the rows after the fault are worse by design
+    (docs/method.md, "Tracking before and after"); their run and settled figures are not."""
+    from mmdesign.campaign_baseline import before_spec, compare
+    from mmdesign.pipeline import design
+    from mmdesign.plant import NonlinearPlant
+
+    d = design_of(name)
+    if name == "reactor_identified":
+        old = request.getfixturevalue("locked_reactor")
+        plant = NonlinearPlant(d.spec.plant, d.spec.sampling_time)
+    else:
+        old, plant = design(before_spec(d.spec, _before(name))), None
+    rows = compare(d.spec, plant, _before(name), designs=(d, old))
+    assert len(rows) == len(d.spec.scenarios) * (3 if d.detector is not None else 2) * (1 + (plant is not None))
+    assert [(r.scenario, r.plant, r.mode, r.worse()) for r in rows if r.mode != "off" and r.worse()] == []
+    assert [(r.scenario, r.plant, r.worse()) for r in rows
+            if r.mode == "off" and set(r.worse()) - {"after fault"}] == []
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["numerical", "reactor"])
+def test_fault_compensation_cases_no_worse_than_the_locked_in_loop(designs, name):
+    """docs/campaign.md, "Fault compensation: before and after": on every case of the first tables the
+    compensated figures (tracking RMS, peak deviation and f-hat RMS with FTC) are no worse than with the
+    locked-in loop."""
+    from mmdesign.campaign import run_campaign
+    from mmdesign.campaign_baseline import CASE_FIGURES, before_spec, compare_cases
+    from mmdesign.pipeline import design
+
+    d = designs[name]
+    span = max(abs(v) for _, v in d.spec.scenarios[0].reference)
+    rows = compare_cases(run_campaign(design(before_spec(d.spec, _before(name)))), run_campaign(d), span)
+    assert len(rows) == 9 and all(r.names == CASE_FIGURES for r in rows)
+    compensated = {"tracking RMS, FTC", "peak deviation, FTC", "f-hat RMS"}
+    assert [(r.case, r.worse(), r.before, r.after) for r in rows if compensated & set(r.worse())] == []
+
+
+@pytest.mark.slow
+def test_identified_reactor_detects_on_its_plant_as_the_locked_in_loop_does(gated_reactor, plant_campaign,
+                                                                          locked_reactor):
+    """The off / always / gated table on the nonlinear plant, run with the locked-in loop too: the gated
+    detector detects every sensor fault no later and raises no more false alarms than the locked-in
+    loop's (the tracking figures are in docs/campaign.md, "Fault compensation: before and after")."""
+    from mmdesign.campaign import plant_cases, run_plant_campaign
+    from mmdesign.campaign_baseline import compare_plant_cases
+
+    d, plant = gated_reactor
+    span = max(abs(v) for sc in plant_cases(d.spec) for _, v in sc.reference)
+    rows = compare_plant_cases(run_plant_campaign(locked_reactor, plant), list(plant_campaign.values()), span)
+    assert len(rows) == len(plant_campaign) and any(np.isfinite(r.after[-2]) for r in rows)
+    assert [(r.case, r.mode, r.worse()) for r in rows
+            if {"detection delay", "false alarms"} & set(r.worse())] == []
+
+
 # --------------------------------------------------------------------------- the fault-compensation table, before and after
 
 def test_the_compensation_table_marks_worse_by_the_before_after_rule():
