@@ -204,20 +204,32 @@ def test_mimo_run_figures_name_the_faulted_sensor_and_the_wrong_bits(three_tank)
 
 @pytest.mark.slow
 def test_mimo_monte_carlo_on_dask_gives_the_in_process_rows_and_isolates_on_drawn_plants(tmp_path):
-    """three_tank_plant.yaml over its declared uncertainty (+-5% on the outflow coefficients): a local
-    Dask cluster of 2 workers on 127.0.0.1 gives the rows of the in-process run, bit for bit; on every
-    drawn plant each sensor step is isolated to its bit and the leak sets none."""
+    """three_tank_plant.yaml over its declared uncertainty (+-5% on the outflow coefficients): the command
+    on a local Dask cluster of 2 workers (127.0.0.1, in a subprocess bounded to 15 min) writes the rows of
+    the in-process engine, bit for bit; on every drawn plant each sensor step is isolated to its bit
+    within 10 samples and the leak sets none."""
+    import csv
+    import subprocess
+    import sys
+
     from mmdesign.campaign_engine import execute
+    from mmdesign.campaign_report import write_csv
 
     spec = load_spec(THREE_TANK_PLANT)
-    d = design(spec)
-    job = _mc_job(d, spec.plant, modes=("gated",))
-    here = execute(job, 6)
-    there = execute(job, 6, workers=2, chunk=2)
-    assert [tuple(map(repr, r)) for r in here] == [tuple(map(repr, r)) for r in there]
-    idx = {c: i for i, c in enumerate(job.columns)}
-    for r in here:
-        if r[idx["scenario"]].startswith("fault_h"):
-            assert r[idx["isolated"]] == 1 and r[idx["detection_delay"]] <= 10, r
+    out = tmp_path / "mc"
+    res = subprocess.run([sys.executable, "-m", "mmdesign", "campaign", str(THREE_TANK_PLANT), "--runs", "6",
+                          "--seed", "3", "--modes", "gated", "--workers", "2", "--chunk", "2", "--quiet",
+                          "--out", str(out)], capture_output=True, text=True, timeout=900)
+    assert res.returncode == 0, res.stderr
+    assert "RK4 1 step(s) per sample" in res.stdout  # the in-process job below takes the same step count
+    job = _mc_job(design(spec), spec.plant, modes=("gated",))
+    write_csv(tmp_path / "here.csv", job.columns, execute(job, 6))
+    assert (tmp_path / "here.csv").read_text() == (out / "results.csv").read_text()
+    with open(out / "results.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == 6 * len(spec.scenarios)
+    for r in rows:
+        if r["scenario"].startswith("fault_h"):
+            assert r["isolated"] == "1" and float(r["detection_delay"]) <= 10, r
         else:
-            assert r[idx["wrong_bits"]] == 0 and r[idx["false_alarm"]] == 0, r
+            assert r["wrong_bits"] == "0" and r["false_alarm"] == "0", r
