@@ -5,6 +5,8 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 IDENTIFIED := specs/reactor_identified.yaml
 LINEARIZED := specs/reactor_linearized.yaml
+# The three-tank identified from its plant: section (issue 19: MIMO identification), beside its linearised source
+MIMO_IDENTIFIED := specs/mimo/three_tank_identified.yaml
 SPECS := $(sort $(wildcard specs/*.yaml) $(IDENTIFIED) $(LINEARIZED))
 # MIMO specs whose C is generated and committed (issue 19): the library, the FMU and report.html;
 # they stay in specs/mimo/, outside the SISO tools that take specs/*.yaml (firmware, campaign: its own line)
@@ -27,7 +29,7 @@ venv: $(STAMP)
 ## generate: design, render, compile and verify every spec in specs/ (and the MIMO specs of MIMO_SPECS,
 ## without report.html) into generated/<name>/, then package each as generated/<name>/<name>.fmu (FMI 2.0, verified through FMPy; the .fmu holds a
 ## binary built here, so it is rebuilt, not committed: .gitignore)
-generate: $(STAMP) $(IDENTIFIED) $(LINEARIZED)
+generate: $(STAMP) $(IDENTIFIED) $(LINEARIZED) $(MIMO_IDENTIFIED)
 	@for s in $(SPECS); do $(PY) -m mmdesign generate $$s $(FIRMWARE_JSON) && $(PY) -m mmdesign fmu $$s || exit $$?; done
 	@for s in $(MIMO_SPECS); do $(PY) -m mmdesign generate $$s $(FIRMWARE_JSON) && $(PY) -m mmdesign fmu $$s || exit $$?; done
 
@@ -43,6 +45,13 @@ $(LINEARIZED): specs/reactor_plant.yaml mmdesign/linearize.py mmdesign/plant/sim
 $(IDENTIFIED): specs/reactor_plant.yaml $(wildcard mmdesign/identify/*.py mmdesign/plant/*.py) mmdesign/model.py \
 		mmdesign/validate.py mmdesign/keys.py mmdesign/specwrite.py mmdesign/expr.py | $(STAMP)
 	$(PY) -m mmdesign identify specs/reactor_plant.yaml --excite --out $@ --record specs/data/reactor_excite.csv
+
+# The identified three-tank, the same way (seeded, deterministic): one MIMO model per center (B 3 x 2, C 3 x 3)
+# by output error from an excitation of both pumps about the operating points; its record is kept too.
+$(MIMO_IDENTIFIED): specs/mimo/three_tank_plant.yaml $(wildcard mmdesign/identify/*.py mmdesign/plant/*.py) \
+		mmdesign/model.py mmdesign/model_mimo.py mmdesign/validate.py mmdesign/keys.py mmdesign/specwrite.py \
+		mmdesign/expr.py | $(STAMP)
+	$(PY) -m mmdesign identify specs/mimo/three_tank_plant.yaml --excite --out $@ --record specs/data/three_tank_excite.csv
 
 ## test: the whole test suite
 test: $(STAMP)

@@ -543,7 +543,7 @@ def cmd_identify(args: argparse.Namespace) -> int:
     from .identify.report import report as fit_report
     from .outputs import atomic_file
 
-    spec = _spec(args.spec, siso="MIMO identification")
+    spec = _spec(args.spec)  # a MIMO spec too (issue 19: one model per center, B n_i x m, C p x n_i)
 
     def plot(ident, note: str = "") -> None:
         with atomic_file(Path(args.plot)) as tmp:
@@ -567,10 +567,12 @@ def cmd_identify(args: argparse.Namespace) -> int:
     print(fit_report(ident))
     if args.record:
         with atomic_file(Path(args.record)) as tmp:
+            what = ("u: input applied over [t, t + T); y: output measured at t" if not record.mimo else
+                    f"u_0 .. u_{record.m - 1}: the inputs applied over [t, t + T); y_0 .. y_{record.p - 1}: the "
+                    "outputs measured at t")
             write_record(record, tmp, spec.sampling_time,
                          [f"input/output record of {Path(args.spec).name}: {record.source}",
-                          f"k: sample; t: time in s (T = {spec.sampling_time:g} s); u: input applied over "
-                          "[t, t + T); y: output measured at t"])
+                          f"k: sample; t: time in s (T = {spec.sampling_time:g} s); {what}"])
         print(f"wrote {args.record}")
     if args.plot:
         plot(ident)

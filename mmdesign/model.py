@@ -262,7 +262,12 @@ def activations(nu: ca.SX, centers, sigma) -> ca.SX:
     symbolic = isinstance(centers, (ca.SX, ca.MX))
     cs = [centers[i] for i in range(centers.numel())] if symbolic else [float(c) for c in centers]
     sigma2 = sigma * sigma if isinstance(sigma, (ca.SX, ca.MX)) else float(sigma) * float(sigma)
-    d = [((nu - c) * (nu - c)) / sigma2 for c in cs]
+    return normalized_gaussians([((nu - c) * (nu - c)) / sigma2 for c in cs])
+
+
+def normalized_gaussians(d: Sequence[Any]) -> ca.SX:
+    """w_i / sum_j w_j with w_i = exp(-(d_i - min_j d_j)) as an SX column: eq. (3) from the scaled squared
+    distances d_i (one input, or the sum over the m inputs of a MIMO spec's)."""
     dmin = d[0]
     for di in d[1:]:
         dmin = ca.fmin(dmin, di)

@@ -16,12 +16,13 @@ A SISO spec keeps :mod:`mmdesign.model` (its generated C is the paper's form, by
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any, Sequence
 
+import casadi as ca
 import numpy as np
 from scipy.linalg import block_diag
 
-from .model import StackedModels, augmented_pair, state_blocks
+from .model import StackedModels, augmented_pair, normalized_gaussians, state_blocks
 
 if TYPE_CHECKING:
     from .spec import Spec
@@ -91,6 +92,68 @@ def activations_mimo(nu: np.ndarray, centers: np.ndarray, sigma: np.ndarray) -> 
     d = np.sum(((np.asarray(nu, dtype=float)[None, :] - centers) / sigma[None, :]) ** 2, axis=1)
     w = np.exp(-(d - d.min()))
     return w / w.sum()
+
+
+def activations_mimo_sx(nu: ca.SX, centers: np.ndarray, sigma: np.ndarray) -> ca.SX:
+    """:func:`activations_mimo` as a CasADi SX column, for a symbolic nu in R^m (identification's
+    output-error NLP): the same eq. (3), the same shift of the exponents by their smallest value."""
+    return normalized_gaussians([ca.sumsqr((nu - ca.DM(np.asarray(c, dtype=float)))
+                                           / ca.DM(np.asarray(sigma, dtype=float)))
+                                 for c in np.asarray(centers, dtype=float)])
+
+
+def multimodel_step_mimo(models: Sequence[tuple[Any, Any, Any]], x: ca.SX, u_prev: ca.SX, u: ca.SX,
+                         centers: np.ndarray, sigma: np.ndarray,
+                         offsets: Sequence[tuple[Any, Any]] | None = None) -> tuple[ca.SX, ca.SX]:
+    """One sample of the MIMO multimodel (1) as SX: (x(k+1), y(k)) for the stacked state x, with
+    x_i(k+1) = A_i x_i(k) + B_i u(k) + a_i, y(k) = sum_i mu_i(u(k-1)) (C_i x_i(k) + c0_i), u in R^m,
+    y in R^p. ``models`` are (A_i n_i x n_i, B_i n_i x m, C_i p x n_i), numbers or SX (identification's
+    parameters); ``offsets`` the affine terms (a_i, c0_i), numbers or SX; None: the paper's form.
+    The counterpart of :func:`mmdesign.model.multimodel_step`."""
+    mu = activations_mimo_sx(u_prev, centers, sigma)
+    y = 0
+    x_next = []
+    start = 0
+    for i, (A, B, C) in enumerate(models):
+        n = A.shape[0] if isinstance(A, (ca.SX, ca.DM)) else len(A)
+        xi = x[start:start + n]
+        yi = ca.mtimes(_sx(C), xi)
+        xi_next = ca.mtimes(_sx(A), xi) + ca.mtimes(_sx(B), u)
+        if offsets is not None:
+            a, c0 = offsets[i]
+            yi = yi + _sx(c0)
+            xi_next = xi_next + _sx(a)
+        y = y + mu[i] * yi
+        x_next.append(xi_next)
+        start += n
+    return ca.vertcat(*x_next), y
+
+
+def _sx(v: Any) -> Any:
+    """A number, vector or matrix as CasADi (an SX as it is; a 1-D array as a column)."""
+    if isinstance(v, (ca.SX, ca.MX, ca.DM)):
+        return v
+    a = np.asarray(v, dtype=float)
+    return ca.DM(a.reshape(-1, 1) if a.ndim <= 1 else a)
+
+
+def simulate_multimodel_mimo(models: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray]], centers: np.ndarray,
+                             sigma: np.ndarray, u: np.ndarray,
+                             offsets: Sequence[tuple[np.ndarray, np.ndarray]] | None = None) -> np.ndarray:
+    """Output y(0..N-1) (N x p) of the MIMO multimodel (1) for the input u (N x m), from rest at
+    u(-1) = u(0): each x_i(0) = (I - A_i)^-1 (B_i u(0) + a_i). The counterpart of
+    :func:`mmdesign.model.simulate_multimodel`."""
+    u = np.asarray(u, dtype=float).reshape(len(u), -1)
+    a = [o[0] for o in offsets] if offsets is not None else [np.zeros(len(A)) for A, _, _ in models]
+    c0 = [o[1] for o in offsets] if offsets is not None else [0.0 for _ in models]
+    x = [np.linalg.solve(np.eye(len(A)) - A, B @ u[0] + ai) for (A, B, _), ai in zip(models, a)]
+    p = np.atleast_2d(models[0][2]).shape[0]
+    y = np.zeros((len(u), p))
+    for k in range(len(u)):
+        mu = activations_mimo(u[k - 1] if k else u[0], centers, sigma)
+        y[k] = sum(mu[i] * (np.atleast_2d(C) @ x[i] + c0[i]) for i, (_, _, C) in enumerate(models))
+        x = [A @ xi + B @ u[k] + ai for (A, B, _), xi, ai in zip(models, x, a)]
+    return y
 
 
 def mimo_offsets(spec: Spec) -> tuple[list[np.ndarray], list[np.ndarray]]:

@@ -16,10 +16,10 @@ the cycle spec -> identify -> command -> spec. Import it as ``mmdesign.identify.
 """
 from ..errors import ModelRefused
 from .fit import FittedModel, Identified, coverage_problems, figures, fit, nrmse
-from .record import RECORD_COLUMNS, Record, excite, read_record, write_record
+from .record import RECORD_COLUMNS, Record, excite, read_record, record_columns, write_record
 from .report import check_identified, eigenvalue_text, plot_fit, report
 from .settings import ExciteSpec, IdentificationSpec, read_identification
 
 __all__ = ["ModelRefused", "FittedModel", "Identified", "coverage_problems", "figures", "fit", "nrmse",
-           "RECORD_COLUMNS", "Record", "excite", "read_record", "write_record", "check_identified",
+           "RECORD_COLUMNS", "Record", "excite", "read_record", "record_columns", "write_record", "check_identified",
            "eigenvalue_text", "plot_fit", "report", "ExciteSpec", "IdentificationSpec", "read_identification"]

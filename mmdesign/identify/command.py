@@ -10,7 +10,7 @@ from ..spec import parse_spec
 from ..specwrite import Own, activation_text, own_problems, own_sections, partial_models_text, rewrite, without_overlay
 from .fit import Identified, fit
 from .record import Record, excite, read_record
-from .report import check_identified, eigenvalue_text, report
+from .report import check_identified, eigenvalue_text, fit_text, matrix_text, report, vector_text
 from .settings import IdentificationSpec
 
 
@@ -37,19 +37,27 @@ def identify_spec(spec: Any, text: str, *, data: str | Path | None = None, excit
             raise UsageError(f"{src}: --excite needs a plant: section in the spec (or use --data FILE.csv)")
         plant = NonlinearPlant(spec.plant, spec.sampling_time)
         c = spec.controller
-        record = excite(plant, settings.excite, (c.u_min, c.u_max), c.u_initial)
+        record = excite(plant, settings.excite, (c.u_min, c.u_max), c.u_initial) if spec.is_siso else \
+            excite(plant, settings.excite, (c.u_min, c.u_max), c.u_initial, spec.activation.center_matrix,
+                   spec.activation.sigma_vector)
         how = "--excite"
     else:
         assert data is not None
-        record = read_record(data, spec.sampling_time)
+        record = read_record(data, spec.sampling_time) if spec.is_siso else \
+            read_record(data, spec.sampling_time, spec.inputs, spec.outputs)
         how = f"--data {Path(data).name}"
     initial = None
     if settings.initial == "spec":
         if tuple(orders) != tuple(spec.orders):
             raise UsageError(f"{src}: identification.initial is 'spec' but identification.orders {list(orders)} "
                              f"differ from the partial models' orders {list(spec.orders)}")
-        initial = [(m.A, m.B, m.C) for m in spec.partial_models]
-    ident = fit(record, orders, centers, sigma, settings, initial)
+        initial = [(m.A, m.B, m.C) if spec.is_siso else (m.A, m.Bm, m.Cm) for m in spec.partial_models]
+    if not spec.is_siso:  # MIMO (issue 19): centers as Nm m-vectors, sigma as m numbers
+        centers, sigma = spec.activation.center_matrix, spec.activation.sigma_vector
+    spec_offsets = None
+    if initial is not None and not spec.is_siso:
+        spec_offsets = [(m.a, m.c0) for m in spec.partial_models]
+    ident = fit(record, orders, centers, sigma, settings, initial, spec_offsets)
     try:
         check_identified(ident, settings.nrmse_max)
     except ModelRefused as exc:
@@ -73,8 +81,13 @@ def spec_text(ident: Identified, text: str, name: str | None, command: str, sha2
     """The source ``text`` with the identified partial models (and name, activation, and the sections
     ``own`` that the source's ``identification.spec`` gives the identified spec) in place."""
     f = ident.figures
-    comments = [f"partial model {i} (center {c:.6g}): eigenvalues {eigenvalue_text(m.eigenvalues)}, DC gain "
-                f"{m.dc_gain:.6g}" for i, (m, c) in enumerate(zip(ident.models, ident.centers))]
+    mimo = ident.record.mimo
+    if mimo:
+        comments = [f"partial model {i} (center {vector_text(c)}): eigenvalues {eigenvalue_text(m.eigenvalues)}, "
+                    f"DC gain {matrix_text(m.dc_gain_matrix)}" for i, (m, c) in enumerate(zip(ident.models, ident.centers))]
+    else:
+        comments = [f"partial model {i} (center {c:.6g}): eigenvalues {eigenvalue_text(m.eigenvalues)}, DC gain "
+                    f"{m.dc_gain:.6g}" for i, (m, c) in enumerate(zip(ident.models, ident.centers))]
     points = [(m.point[0], m.x0, m.point[1]) for m in ident.models if m.point is not None]
     entries = {"partial_models": partial_models_text([(m.A, m.B, m.C) for m in ident.models], comments, points=points,
                                                      head=f"identified by output error, orders "
@@ -90,8 +103,14 @@ def spec_text(ident: Identified, text: str, name: str | None, command: str, sha2
         + (", activation" if with_activation else "") + (" and name" if name else "") + " is the source's"
         + (f", {' and '.join(own)} as its identification.spec gives them." if own else "."),
         f"Source sha256 {sha256[:16]}; data: {ident.record.source}.",
-        f"Validation NRMSE {f['nrmse_validation']:.4f}, RMSE {f['rmse_validation']:.4g}, peak error "
-        f"{f['peak_error']:.4g} at k = {int(f['peak_k'])}; training input range "
-        f"[{f['u_train_min']:.6g}, {f['u_train_max']:.6g}].",
     ]
+    if mimo:
+        header += [f"Validation NRMSE per output: {fit_text(ident)}.",
+                   "Training input ranges: " + ", ".join(
+                       f"u_{l} [{f[f'u_train_min_{l}']:.6g}, {f[f'u_train_max_{l}']:.6g}]"
+                       for l in range(ident.record.m)) + "."]
+    else:
+        header.append(f"Validation NRMSE {f['nrmse_validation']:.4f}, RMSE {f['rmse_validation']:.4g}, peak error "
+                      f"{f['peak_error']:.4g} at k = {int(f['peak_k'])}; training input range "
+                      f"[{f['u_train_min']:.6g}, {f['u_train_max']:.6g}].")
     return rewrite(text, entries, header)

@@ -1,6 +1,6 @@
 # yaml-language-server: $schema=../../mmdesign/spec.schema.json
 # mmdesign: written by `mmdesign linearize three_tank_plant.yaml`; every section but partial_models and name is the source's.
-# mmdesign: Source sha256 0dc053dab9ba48eb; each model at its operating point (no offset dropped).
+# mmdesign: Source sha256 ce7a1b21bc5af79a; each model at its operating point (no offset dropped).
 # The three-tank benchmark from first principles (issue 19): its plant: section is the nonlinear model (two
 # inputs, three outputs), its partial_models the Jacobian linearisation of that section at the activation
 # centers, written by
@@ -64,6 +64,13 @@ partial_models:   # Jacobian linearisation at the centers, ZOH, operating points
     C: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
     operating_point: {u: [40.0, 35.0], x: [51.26540063678994, 25.169580045556927, 38.21749034117343], y: [51.26540063678994, 25.169580045556927, 38.21749034117343]}
 activation: {variable: u, centers: [[20, 20], [30, 30], [40, 35]], sigma: [6, 6]}
+# mmdesign identify specs/mimo/three_tank_plant.yaml --excite (make specs/mimo/three_tank_identified.yaml): the
+# models at operating points, started from the linearised ones above; the pumps excited about the centers for
+# 2400 samples (3.3 h), each level held 20-80 samples, 0.05 cm noise on the levels
+identification:
+  offsets: true
+  initial: spec
+  excite: {steps: 2400, hold: [20, 80], noise_std: 0.05, seed: 1}
 fault: {F: [[1, 0, 0], [0, 1, 0], [0, 0, 1]]}   # one additive fault per level sensor: q = 3
 observer: {decay_rate: 0.008}
 controller:
