@@ -77,14 +77,16 @@ plots: $(STAMP)
 ## (docs/campaign.md, one plot per case), the supervisor before and after (every shipped example's
 ## scenarios with the locked-in supervisor it replaced), and the Monte Carlo studies of the reactor and the tank
 ## over their declared uncertainty (docs/campaign/*_mc/, appended to docs/campaign.md); and on their own
-## lines the MIMO specs: the three-tank's Monte Carlo study over its declared uncertainty
-## (docs/campaign/three_tank_plant_mc/) and the sensor-by-sensor fault suite, off/always/gated, with that
-## study's isolation table (docs/campaign_mimo.md, plots in docs/campaign/mimo/)
+## lines the MIMO specs: the three-tank's and the two-sensor reactor's Monte Carlo studies over their
+## declared uncertainty (docs/campaign/three_tank_plant_mc/, reactor2_plant_mc/) and the sensor-by-sensor
+## fault suite, off/always/gated, with those studies' isolation tables (docs/campaign_mimo.md, plots in
+## docs/campaign/mimo/)
 MC_RUNS ?= 500
 MIMO_CAMPAIGN := specs/mimo/three_tank.yaml specs/mimo/three_tank_plant.yaml specs/mimo/reactor2_plant.yaml
 campaign: $(STAMP)
 	$(PY) -m mmdesign campaign specs/mimo/three_tank_plant.yaml --runs $(MC_RUNS) --seed 1 --workers 2 --quiet --out docs/campaign/three_tank_plant_mc
-	$(PY) -m mmdesign campaign $(MIMO_CAMPAIGN) --quiet --out docs/campaign_mimo.md --plots docs/campaign/mimo --studies docs/campaign/three_tank_plant_mc
+	$(PY) -m mmdesign campaign specs/mimo/reactor2_plant.yaml --runs $(MC_RUNS) --seed 1 --workers 2 --quiet --out docs/campaign/reactor2_plant_mc
+	$(PY) -m mmdesign campaign $(MIMO_CAMPAIGN) --quiet --out docs/campaign_mimo.md --plots docs/campaign/mimo --studies docs/campaign/three_tank_plant_mc docs/campaign/reactor2_plant_mc
 	$(PY) -m mmdesign campaign specs/reactor_identified.yaml --runs $(MC_RUNS) --seed 1 --workers 2 --quiet --out docs/campaign/reactor_identified_mc
 	$(PY) -m mmdesign campaign specs/tank.yaml --runs $(MC_RUNS) --seed 1 --workers 2 --quiet --out docs/campaign/tank_mc
 	$(PY) -m mmdesign campaign specs/numerical.yaml specs/reactor.yaml specs/reactor_identified.yaml --out docs/campaign.md --plots docs/campaign --locked-in specs/numerical.yaml specs/reactor.yaml specs/reactor_identified.yaml specs/zones.yaml specs/tank.yaml specs/reactor_filtered.yaml specs/reactor_plant.yaml specs/reactor_linearized.yaml specs/tanks.yaml --before docs/campaign/before --studies docs/campaign/reactor_identified_mc docs/campaign/tank_mc

@@ -118,6 +118,7 @@ def isolation_markdown(folder: Path, doc_dir: Path) -> str:
         d = np.array([float(r["detection_delay"]) for r in g])
         d = d[np.isfinite(d)]
         delay = f"{np.median(d):.0f} / {np.max(d):.0f}" if len(d) else "-"
-        after = " | ".join(f"{np.nanmedian([float(r[c]) for r in g]):.3f}" for c in per)
+        vals = [np.array([float(r[c]) for r in g]) for c in per]
+        after = " | ".join(f"{np.median(v[np.isfinite(v)]):.3f}" if np.any(np.isfinite(v)) else "-" for v in vals)
         lines.append(f"| {sc} | {mode} | {len(g)} | {isolated} | {wrong} | {alarm} | {delay} | {after} |")
     return "\n".join(lines) + "\n"

@@ -123,15 +123,19 @@ def test_the_campaign_verb_writes_the_mimo_report_not_docs_campaign_md(tmp_path,
 
 def test_the_committed_mimo_campaign_is_the_makefiles():
     make = (ROOT / "Makefile").read_text()
-    assert "--out docs/campaign_mimo.md --plots docs/campaign/mimo --studies docs/campaign/three_tank_plant_mc" in make
-    assert (ROOT / "docs" / "campaign" / "three_tank_plant_mc" / "results.csv").is_file()
+    studies = ("three_tank_plant_mc", "reactor2_plant_mc")
+    assert "--out docs/campaign_mimo.md --plots docs/campaign/mimo --studies " \
+        + " ".join(f"docs/campaign/{s}" for s in studies) in make
+    for study in studies:
+        assert (ROOT / "docs" / "campaign" / study / "results.csv").is_file()
     text = (ROOT / "docs" / "campaign_mimo.md").read_text()
     for name in ("three_tank", "three_tank_plant", "reactor2_plant"):
         assert f"## {name}: off / always / gated compensation" in text
     for img in re.findall(r"\]\((campaign/mimo/[^)]+\.png)\)", text):
         assert (ROOT / "docs" / img).is_file(), img
     assert "campaign_mimo" not in (ROOT / "docs" / "campaign.md").read_text()
-    assert "## Isolation over the drawn plants: `campaign/three_tank_plant_mc`" in text
+    for study in studies:
+        assert f"## Isolation over the drawn plants: `campaign/{study}`" in text
 
 
 def test_the_three_tank_report_holds_the_mimo_figures_and_is_of_the_committed_sources():
