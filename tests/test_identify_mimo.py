@@ -259,3 +259,33 @@ def test_the_two_sensor_reactor_is_identified_with_operating_points(tmp_path):
     assert all(m.Bm.shape == (2, 1) and m.Cm.shape == (2, 2) and m.affine for m in got.partial_models)
     refused = run_cli("identify", src, "--excite", "--out", tmp_path / "never.yaml", cwd=ROOT)
     assert refused.returncode == 3 and "of output y_0" in refused.stderr and not (tmp_path / "never.yaml").exists()
+
+
+def test_a_miso_plant_with_an_offset_is_recovered_at_its_operating_point(tmp_path):
+    """m = 2, p = 1 (MISO) with identification.offsets: the output offset 3.0 and the DC gains recovered
+    (noise 0.002: within 1 %, as above), the operating point written with y0 a number, as the spec
+    reads a one-output point; the written spec designs."""
+    from mmdesign.spec import load_spec
+
+    C = np.array([[1.0, 0.5]])
+    text = (LINEAR.replace("name: lin2", "name: miso").replace("C: [[1.0, 0.0], [0.3, 1.0]]", "C: [[1.0, 0.5]]")
+            .replace("fault: {F: [[1, 0], [0, 1]]}", "fault: {F: 1.0}")
+            .replace("[[0, [0.0, 0.0]], [50, [0.5, 0.3], 10]]", "[[0, 3.0], [50, 3.5, 10]]")
+            .replace("magnitude: [0.1, -0.05]", "magnitude: 0.1")) + "identification: {offsets: true}\n"
+    spec = tmp_path / "miso.yaml"
+    spec.write_text(text)
+    rng = np.random.default_rng(5)
+    uu = np.column_stack([np.repeat(rng.uniform(-1.0, 1.0, 80), 10) for _ in range(2)])
+    uu[:10] = 0.0
+    y = simulate_multimodel_mimo([(A_TRUE, B_TRUE, C)], np.zeros((1, 2)), np.ones(2), uu) + 3.0
+    data = tmp_path / "miso.csv"
+    write_record(Record(uu, y + NOISE * rng.standard_normal(y.shape), "miso"), data, 1.0)
+    out = tmp_path / "miso_identified.yaml"
+    res = run_cli("identify", spec, "--data", data, "--out", out, "--plot", tmp_path / "fit.png", cwd=ROOT)
+    assert res.returncode == 0, res.stderr
+    assert (tmp_path / "fit.png").stat().st_size > 0
+    (got,) = load_spec(out).partial_models
+    assert got.operating_point.y == pytest.approx(3.0, abs=0.01) and np.ndim(got.operating_point.y) == 0
+    G = C @ np.linalg.solve(np.eye(2) - A_TRUE, B_TRUE)
+    assert got.Cm @ np.linalg.solve(np.eye(2) - got.A, got.Bm) == pytest.approx(G, rel=0.01)
+    assert run_cli("design", out, "--out", tmp_path / "d", cwd=ROOT).returncode == 0

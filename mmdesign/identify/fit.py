@@ -587,7 +587,8 @@ def fit(record: Record, orders: Sequence[int], centers: Any, sigma: Any,
             A, B, C = _output_coordinates(np.array(A, dtype=float), B, C)
             point = x0 = None
             if d_fit is not None:  # as below: the zero state is the record's rest at u(0)
-                point = (float(cmat[i, 0]) if m == 1 else tuple(float(c) for c in cmat[i]), d_fit[i])
+                point = (float(cmat[i, 0]) if m == 1 else tuple(float(c) for c in cmat[i]),
+                         float(d_fit[i, 0]) if p == 1 else d_fit[i])  # numbers where the spec has one entry
                 x0 = np.linalg.solve(np.eye(n) - A, B @ (cmat[i] - u[0]))
             models.append(FittedModel(np.array(A, dtype=float), B, C, point, x0))
         y_model = simulate_multimodel_mimo([(f.A, f.B, f.C) for f in models], cmat, svec, u,
