@@ -36,7 +36,7 @@ from mmdesign.plant import NonlinearPlant  # noqa: E402
 from mmdesign.spec import load_spec  # noqa: E402
 from mmdesign.uncertainty import draw_plant, vertices, with_parameters  # noqa: E402
 
-SCENARIOS = ("no_fault", "sensor_step", "slow_drift")
+SCENARIOS = ("no_fault", "sensor_step", "slow_drift", "heat_loss")
 PROMPT = 10  # samples: the acceptance's "detected within 10 samples"
 
 
@@ -50,17 +50,22 @@ def _plants(spec, corners: bool, drawn: int) -> list:
 
 # (label, detector keys, corners in the calibration set, drawn calibration plants)
 VARIANTS = (
-    ("fixed settle 150, nominal plant (before issue 16)", {"arming": "fixed", "settle": 150, "threshold": "fixed"},
-     False, 0),
+    ("fixed settle 150, nominal plant (before issue 16)", {"arming": "fixed", "settle": 150, "threshold": "fixed",
+                                                          "disturbance_window": 0}, False, 0),
     ("fixed settle 150, over 16 drawn plants and the 8 corners", {"arming": "fixed", "settle": 150,
-                                                                  "threshold": "fixed"}, True, 16),
-    ("evidence arming, nominal plant only", {"arming": "evidence", "settle": 20, "threshold": "fixed"}, False, 0),
+                                                                  "threshold": "fixed", "disturbance_window": 0},
+     True, 16),
+    ("evidence arming, nominal plant only", {"arming": "evidence", "settle": 20, "threshold": "fixed",
+                                             "disturbance_window": 0}, False, 0),
     ("evidence arming, over 16 drawn plants (last session's rule)", {"arming": "evidence", "settle": 20,
-                                                                     "threshold": "fixed"}, False, 16),
-    ("evidence arming, over 16 drawn plants and the 8 corners (fixed threshold, shipped before)",
-     {"arming": "evidence", "settle": 20, "threshold": "fixed"}, True, 16),
-    ("evidence arming, adaptive threshold, over 16 drawn plants and the 8 corners (shipped)",
-     {"arming": "evidence", "settle": 20, "threshold": "adaptive"}, True, 16),
+                                                                     "threshold": "fixed", "disturbance_window": 0},
+     False, 16),
+    ("evidence arming, over 16 drawn plants and the 8 corners (fixed threshold)",
+     {"arming": "evidence", "settle": 20, "threshold": "fixed", "disturbance_window": 0}, True, 16),
+    ("evidence arming, adaptive threshold, over 16 drawn plants and the 8 corners (shipped before)",
+     {"arming": "evidence", "settle": 20, "threshold": "adaptive", "disturbance_window": 0}, True, 16),
+    ("adaptive threshold and the disturbance test, W = 35 (shipped)",
+     {"arming": "evidence", "settle": 20, "threshold": "adaptive", "disturbance_window": 35}, True, 16),
 )
 
 
@@ -81,7 +86,8 @@ def figures(d: Design, runs: int, seed: int) -> tuple[dict, float]:
     seconds = time.perf_counter() - t0
     cols = job.columns
     data = table(cols, rows)
-    nf, st, dr = (data[(s, "gated")] for s in SCENARIOS)
+    nf, st, dr, _ = (data[(s, "gated")] for s in SCENARIOS)
+    heat = paired(cols, rows, "heat_loss", "rms_settled", "gated", "off")
     worst_nf = max(float(np.max(paired(cols, rows, "no_fault", f, "gated", "off"))) for f in ("rms", "rms_settled"))
     delay = dr["detection_delay"][np.isfinite(dr["detection_delay"])]
     sd = st["detection_delay"]
@@ -97,6 +103,7 @@ def figures(d: Design, runs: int, seed: int) -> tuple[dict, float]:
         "drift_undetected": int(np.sum(np.isnan(dr["detection_delay"]))),
         "drift_worse": float(np.max(paired(cols, rows, "slow_drift", "rms_after", "gated", "off"))),
         "worst_no_fault": worst_nf,
+        "heat_loss": f"{np.median(heat):+.3f} / {np.max(heat):+.3f}",
     }, seconds
 
 
@@ -137,7 +144,8 @@ def main(argv: list[str] | None = None) -> int:
              f"`bench/detection.py --runs {a.runs} --seed {a.seed}`):", "",
              f"| variant | nu, K | false-alarm runs, no fault | worst gated - off, no fault | step: within {PROMPT} / "
              "undetected | step: RMS after max | 1 K/h drift: delay 50% / 95% / max (undetected) | "
-             "drift: worst gated - off, RMS after |", "|---|---|---|---|---|---|---|---|"]
+             "drift: worst gated - off, RMS after | heat loss: gated - off, settled RMS, median / max |",
+             "|---|---|---|---|---|---|---|---|---|"]
     nominals = []
     for label, keys, corners, drawn in chosen:
         t0 = time.perf_counter()
@@ -148,7 +156,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{label}: calibration and runs {time.perf_counter() - t0:.1f} s (runs {seconds:.1f} s)", file=sys.stderr)
         lines.append(f"| {label} | {f['nu']:.3g} | {f['false_alarm_runs']} | {f['worst_no_fault']:+.3f} | "
                      f"{f['step_within']} / {f['step_undetected']} | {f['step_after_max']:.3f} | "
-                     f"{f['drift_delay']} ({f['drift_undetected']}) | {f['drift_worse']:+.3f} |")
+                     f"{f['drift_delay']} ({f['drift_undetected']}) | {f['drift_worse']:+.3f} | {f['heat_loss']} |")
     if nominals:
         lines += [""] + nominal_table(spec, nominals)
     print("\n".join(lines))

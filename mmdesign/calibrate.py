@@ -40,6 +40,8 @@ CALIBRATION_SEED = 20_000  # drawn calibration plants use seeds CALIBRATION_SEED
 INF = float("inf")
 CREEP_STEP = 0.1  # adaptive threshold: nu_0 rises by this many sigma_d per calibration alarm (kappa by 10 %)
 CREEP_NOISE = 0.1  # |m_r| within CREEP_NOISE MEAN_MARGIN sigma_d of 0 is taken as no creep
+DISTURBANCE_MARGIN = 25.0  # disturbance test: RSS_f - RSS_d above this many sigma_d^2 (a log-likelihood ratio of 12.5)
+DISTURBANCE_FIT = 2.0  # disturbance test: RSS_d below this many W sigma_d^2 (the free response leaves only noise)
 
 
 def calibrated(d: Design) -> Design:
@@ -98,6 +100,18 @@ def creep_line(episodes: list[tuple[bool, float, float]], sigma_d: float) -> tup
     base = max([base] + [need for _, x, need in episodes if x <= floor])
     kappa = max([(need - base) / x for _, x, need in episodes if x > floor and need > base] + [0.0])
     return base, kappa
+
+
+def disturbance_test(d: Design, sigma_d: float) -> dict:
+    """The disturbance test's parameters (``detector.disturbance_window`` W > 0, evidence arming): the pole
+    of the free response, the multimodel's slowest (the dominant mode of an input disturbance's residual
+    while the engaged compensation holds the input), and the two bounds from the noise of d."""
+    w = d.spec.detector.disturbance_window if d.spec.detector.arming == "evidence" else 0
+    if w <= 0:
+        return {}
+    pole = max(float(np.max(np.abs(np.linalg.eigvals(np.asarray(m.A, dtype=float))))) for m in d.spec.partial_models)
+    return {"disturbance_window": int(w), "disturbance_pole": pole,
+            "disturbance_margin": DISTURBANCE_MARGIN * sigma_d ** 2, "disturbance_fit": DISTURBANCE_FIT * w * sigma_d ** 2}
 
 
 def siegmund_threshold(sigma: float, false_alarm_rate: float) -> float:
@@ -161,7 +175,7 @@ def calibrate(d: Design, plants: list[Plant | None] | None = None) -> DetectorDe
     if adaptive and episodes:  # 2b. nu_0 covers the spec's own plant, kappa |m_r| the creep of the others
         nu_model, kappa = creep_line(episodes, sigma_d)
     det = dataclasses.replace(probe, nu=nu_model + MEAN_MARGIN * sigma_d, h=h, sigma_d=sigma_d, nu_model=nu_model,
-                              calibration_runs=len(refs), creep_gain=kappa)
+                              calibration_runs=len(refs), creep_gain=kappa, **disturbance_test(d, sigma_d))
     for _ in range(60):  # 4. replay the step's detector: raise nu until no calibration run alarms
         alarms = sum(int(replay(det, t.f_hat, t.y_meas, t.y_ref).detected.any()) for t in refs)
         if alarms == 0:

@@ -16,7 +16,7 @@ from .codes import COMPENSATION, STATUS
 from .version import __version__
 from .design import Design
 from .design.lq import law_offset
-from .detector import REFERENCE_RESOLUTION
+from .detector import REFERENCE_RESOLUTION, disturbance_constants
 from .figures import type_sizes
 from .reference import equilibrium_gain, equilibrium_offset, recovery_samples
 from .switching import uses_cost
@@ -106,7 +106,7 @@ def context(d: Design, precision: str | None = None, firmware: Path | None = Non
             "ref_tol": d.detector.reference_tolerance, "ref_res": REFERENCE_RESOLUTION,
             "evidence": d.detector.arming == "evidence", "arm_bound": d.detector.arm_bound,
             "arm_lam": d.detector.arm_forgetting, "adaptive": d.detector.threshold == "adaptive",
-            "creep_gain": d.detector.creep_gain},
+            "creep_gain": d.detector.creep_gain, **disturbance_constants(d.detector)},
         "T_text": f"{mm.T:g}", "alpha_text": f"{g.alpha:.6g}", "u_initial_text": f"{ctrl.u_initial:g}",
         "ops": operation_count(d), "certificate": d.certificate.as_dict(),
         "bank": [{"K": b.K.tolist(), "rho": b.spectral_radius} for b in d.bank],

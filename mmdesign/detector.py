@@ -24,6 +24,17 @@ the armed stretch is set to nu + kappa |m_r|, frozen until the next arming: a re
 creeps when the measurement has settled (a plant far from the model) gets the larger drift its creep
 needs, a flat one (the model's own plant) about nu (docs/method.md, "Adaptive threshold").
 
+With a disturbance test (``disturbance_window`` W > 0, evidence arming only) a detection is
+confirmed as a sensor fault over its first W samples: with the compensation engaged the loop is
+closed around the model, so the input is held and the residual of an *input disturbance* (a heat
+loss) is the plant's free response, e(n) = alpha + beta p^n (p the multimodel's slowest pole),
+while a sensor fault's is a step or a ramp, e(n) = alpha + beta n (n samples from the onset,
+e = r - b_f). At n = W - 1 both are fitted by least squares; when the free response explains the
+window to the noise (RSS_d < disturbance_fit) and better than the ramp by a margin (RSS_f - RSS_d >
+disturbance_margin), the detection is withdrawn: the compensation is released, nothing is reported,
+and detection is disarmed as after a reference change, so that the baseline re-learns the new
+operating point the integrator drives the loop to (docs/method.md, "Disturbance test").
+
 :func:`detector_block` is that sample as CasADi expressions: the reference step
 (``reference.controller_step``) calls it with the calibrated constants, and the calibration
 (``mmdesign.calibrate``) replays the same expressions with the parameters as inputs
@@ -39,11 +50,14 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-STATE_SIZE = 15  # b, b_s, b_f, g+, g-, engaged, re-arm count, settled samples since a reference change,
+STATE_SIZE = 21  # b, b_s, b_f, g+, g-, engaged, re-arm count, settled samples since a reference change,
 #                  previous reference, held compensation; the followers s_r, s_y and the settling lag m_y;
-#                  the residual's smoothed lag m_r and the run's threshold increment nu_a (adaptive threshold)
+#                  the residual's smoothed lag m_r and the run's threshold increment nu_a (adaptive threshold);
+#                  the disturbance test: samples of its window so far, p^n, and the sums of e, n e, p^n e, e^2
 PARAMETERS = ("forgetting", "nu", "h", "settle", "rearm", "reference_tolerance", "arm_bound",
-              "arm_forgetting", "creep_gain")  # the order of :func:`replay`'s parameters
+              "arm_forgetting", "creep_gain", "disturbance_window", "disturbance_pole", "disturbance_margin",
+              "disturbance_fit")  # the order of :func:`replay`'s parameters
+DISTURBANCE_KEYS = ("disturbance_window", "disturbance_pole", "disturbance_margin", "disturbance_fit")
 ARMINGS = ("fixed", "evidence")
 THRESHOLDS = ("fixed", "adaptive")
 REFERENCE_RESOLUTION = 2.0 ** -20
@@ -74,9 +88,19 @@ class DetectorDesign:
     calibration_plants: int = 1  # plants the calibration ran on (the spec's, and drawn ones)
     threshold: str = "fixed"  # 'fixed': the drift nu; 'adaptive': nu + creep_gain |m_r| set at each arming
     creep_gain: float = 0.0  # kappa of the adaptive threshold, dimensionless ('adaptive'; 0: nu alone)
+    disturbance_window: int = 0  # W: samples from a detection's onset to the disturbance test (0: no test)
+    disturbance_pole: float = 0.0  # p: the free response's pole, the multimodel's slowest
+    disturbance_margin: float = 0.0  # RSS_f - RSS_d above this (output units squared): the free response fits better
+    disturbance_fit: float = 0.0  # RSS_d below this (output units squared): the free response explains the window
 
     def as_dict(self) -> dict:
-        return dataclasses.asdict(self)
+        """design.json's ``detector``: the disturbance test's keys only when it runs (window > 0), so that a
+        design without it reads as before."""
+        out = dataclasses.asdict(self)
+        if not self.disturbance_window:
+            for key in DISTURBANCE_KEYS:
+                del out[key]
+        return out
 
     def parameters(self) -> list[float]:
         return [float(getattr(self, name)) for name in PARAMETERS]
@@ -95,8 +119,9 @@ def detector_block(q: ca.SX, r: ca.SX, y: ca.SX, yc: ca.SX, p: tuple[Value, ...]
     else after a fixed count. A reference change is |y_c(k) - y_c(k-1)| > ref_tol (no exact
     comparison of floats: with ref_tol = 0 it is any change above :data:`REFERENCE_RESOLUTION` |y_c|,
     and a dithered reference needs ref_tol above its dither)."""
-    lam, nu0, h, settle, rearm, ref_tol, arm_bound, lam_m, kappa = p
-    b, bs, bf, gp, gm, eng, cnt, since, y_prev, held, s_r, s_y, m_y, m_r, nu_a = (q[i] for i in range(STATE_SIZE))
+    lam, nu0, h, settle, rearm, ref_tol, arm_bound, lam_m, kappa, win, pole, margin, fit = p
+    (b, bs, bf, gp, gm, eng, cnt, since, y_prev, held, s_r, s_y, m_y, m_r, nu_a,
+     t_w, p_n, s_e, s_ne, s_pe, s_ee) = (q[i] for i in range(STATE_SIZE))
     changed = ca.fabs(yc - y_prev) > ref_tol + REFERENCE_RESOLUTION * ca.fmax(ca.fabs(yc), ca.fabs(y_prev))
     if evidence:
         # settling of the measurement: the lag of a follower s_y (forgetting lambda_m) is about
@@ -149,9 +174,59 @@ def detector_block(q: ca.SX, r: ca.SX, y: ca.SX, yc: ca.SX, p: tuple[Value, ...]
     eng_n = ca.if_else(engaged, ca.if_else(over, 0.0, 1.0), ca.if_else(alarm, 1.0, 0.0))
     cnt_n = ca.if_else(engaged, ca.if_else(over, 0.0, cnt_eng), 0.0)
     comp = ca.if_else(engaged, c_eng, c_idle)
+    window = (t_w, p_n, s_e, s_ne, s_pe, s_ee)
+    if evidence:  # the disturbance test over the first W samples of a detection
+        start = ca.logic_and(ca.logic_not(engaged), ca.logic_and(alarm, win > 0.5))
+        going = ca.logic_and(engaged, ca.logic_and(t_w > 0.5, ca.logic_and(armed, ca.logic_not(over))))
+        e = ca.if_else(engaged, r - bf, r - bs)  # r - b_f, the deviation that the compensation removes
+        t_next, window_n = disturbance_sums(window, e, pole, start, going)
+        veto = ca.logic_and(going, ca.logic_and(t_next >= win, disturbance_verdict(window_n, win, pole, margin, fit)))
+        window = tuple(ca.if_else(ca.logic_and(going, t_next < win), v, ca.if_else(start, v, 0.0))
+                       for v in (t_next,) + window_n[1:])
+        # withdrawn: not a sensor fault; released and disarmed, so the baseline re-learns the operating point
+        eng_n = ca.if_else(veto, 0.0, eng_n)
+        comp = ca.if_else(veto, 0.0, comp)
+        cnt_n = ca.if_else(veto, 0.0, cnt_n)
+        since_n = ca.if_else(veto, 0.0, since_n)
     q_next = ca.vertcat(b_n, bs_n, bf_n, gp_out, gm_out, eng_n, cnt_n, since_n, yc, comp, s_r_n, s_y_n, m_y_n,
-                        m_r_n, nu_a_n)
+                        m_r_n, nu_a_n, *window)
     return q_next, eng_n, comp, armed
+
+
+def disturbance_sums(window: tuple[Value, ...], e: Value, pole: Value, start: Value, going: Value
+                     ) -> tuple[Value, tuple[Value, ...]]:
+    """The disturbance test's window after a sample with deviation ``e``: (its sample count, the window
+    (count, p^n of the next sample, sums of e, n e, p^n e, e^2)). ``start``: the onset (n = 0);
+    ``going``: a later sample of the window."""
+    t_w, p_n, s_e, s_ne, s_pe, s_ee = window
+    n = ca.if_else(start, 0.0, t_w)
+    pn = ca.if_else(start, 1.0, p_n)
+    keep = ca.if_else(start, 0.0, 1.0)
+    t_next = n + 1.0
+    return t_next, (t_next, pn * pole, keep * s_e + e, keep * s_ne + n * e, keep * s_pe + pn * e,
+                    keep * s_ee + e * e)
+
+
+def window_grams(win: Value, pole: Value) -> tuple[Value, ...]:
+    """The regressors' sums over n = 0..W-1: (W, sum n, sum n^2, sum p^n, sum p^2n), closed form (W >= 3)."""
+    w = ca.fmax(win, 3.0) if isinstance(win, ca.SX) else max(float(win), 3.0)
+    return (w, w * (w - 1.0) / 2.0, (w - 1.0) * w * (2.0 * w - 1.0) / 6.0,
+            (1.0 - pole ** w) / (1.0 - pole), (1.0 - pole ** (2.0 * w)) / (1.0 - pole * pole))
+
+
+def disturbance_verdict(window: tuple[Value, ...], win: Value, pole: Value, margin: Value, fit: Value) -> Value:
+    """True when the window's deviations are an input disturbance's free response rather than a sensor
+    fault's step or ramp: the least-squares fits e = alpha + beta n (RSS_f) and e = alpha + beta p^n
+    (RSS_d) through the 2 x 2 normal equations, RSS_f - RSS_d > margin and RSS_d < fit."""
+    _, _, s_e, s_ne, s_pe, s_ee = window
+    w, sn, snn, sp, spp = window_grams(win, pole)
+
+    def explained(sx: Value, g12: Value, g22: Value) -> Value:  # s' G^-1 s, G = [[W, g12], [g12, g22]]
+        return (g22 * s_e * s_e - (2.0 * g12) * s_e * sx + w * sx * sx) / (w * g22 - g12 * g12)
+
+    rss_f = s_ee - explained(s_ne, sn, snn)
+    rss_d = s_ee - explained(s_pe, sp, spp)
+    return ca.logic_and(rss_f - rss_d > margin, rss_d < fit)
 
 
 def step_detector(det: DetectorDesign | None, q: ca.SX, r: ca.SX, y: ca.SX, yc: ca.SX
@@ -162,6 +237,17 @@ def step_detector(det: DetectorDesign | None, q: ca.SX, r: ca.SX, y: ca.SX, yc: 
         return q, ca.SX(0), ca.SX(0)
     q_next, detected, comp, _ = detector_block(q, r, y, yc, tuple(det.parameters()), det.arming == "evidence")
     return q_next, detected, comp
+
+
+def disturbance_constants(det: DetectorDesign) -> dict:
+    """The disturbance test's constants as the generated C uses them (empty without a test): the window,
+    the pole, the Gram sums and determinants of both fits, the two bounds."""
+    if det.arming != "evidence" or det.disturbance_window <= 0:
+        return {"disturbance": False}
+    w, sn, snn, sp, spp = (float(v) for v in window_grams(float(det.disturbance_window), det.disturbance_pole))
+    return {"disturbance": True, "dist_w": w, "dist_pole": det.disturbance_pole, "dist_sn2": 2.0 * sn,
+            "dist_snn": snn, "dist_df": w * snn - sn * sn, "dist_sp2": 2.0 * sp, "dist_spp": spp,
+            "dist_dd": w * spp - sp * sp, "dist_margin": det.disturbance_margin, "dist_fit": det.disturbance_fit}
 
 
 @lru_cache(maxsize=16)
@@ -197,6 +283,11 @@ class Replay:
     def creep(self) -> np.ndarray:
         """m_r(k), the smoothed lag of the residual (the adaptive threshold's measure of its creep)."""
         return self.state[13]
+
+    @property
+    def window_count(self) -> np.ndarray:
+        """Samples of the disturbance test's window so far (0: no test running) after sample k."""
+        return self.state[15]
 
     @property
     def nu_added(self) -> np.ndarray:

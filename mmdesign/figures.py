@@ -18,6 +18,7 @@ REAL_BYTES = {"double": 8, "float": 4}
 STATE_SCALARS = 11  # e, u_prev, f_hat_prev, det_b, det_bs, det_bf, det_gp, det_gm, det_y_ref, det_held, ref_prev
 EVIDENCE_SCALARS = 3  # det_sr, det_sy, det_my: the evidence-arming detector's followers (after the integers)
 ADAPTIVE_SCALARS = 2  # det_mr, det_nu_a: the adaptive threshold's creep measure and increment
+DISTURBANCE_SCALARS = 6  # det_wn, det_wp, det_we, det_wne, det_wpe, det_wee: the disturbance test's window
 STATE_INTEGERS = 10  # active_prev, since_switch, compensation, det_since, det_count, detected, hold_count,
 #                      sensor_lost, state_invalid, recover
 OUT_INTEGERS = 3  # active, status, detected (+ reserved in double, which rounds the struct to 8 bytes)
@@ -31,7 +32,9 @@ def type_sizes(d: Design, precision: str) -> dict[str, int]:
     nx, nm, r = d.mm.N1, d.mm.Nm, REAL_BYTES[precision]
     evidence = d.detector is not None and d.detector.arming == "evidence"
     adaptive = d.detector is not None and d.detector.threshold == "adaptive"
-    state = r * (nx + 4 * nm + STATE_SCALARS + EVIDENCE_SCALARS * evidence + ADAPTIVE_SCALARS * adaptive) \
+    disturbance = d.detector is not None and d.detector.disturbance_window > 0
+    state = r * (nx + 4 * nm + STATE_SCALARS + EVIDENCE_SCALARS * evidence + ADAPTIVE_SCALARS * adaptive
+                 + DISTURBANCE_SCALARS * disturbance) \
         + 4 * STATE_INTEGERS
     out = r * (2 + nx + 2 * nm) + 4 * (OUT_INTEGERS + (precision == "double"))
     return {"state": state, "out": out}

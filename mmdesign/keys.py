@@ -395,6 +395,12 @@ DETECTOR = (
         "frozen until the next: the spec's own plant gets about its own nu and a mismatched plant a larger one "
         "(docs/method.md, \"Adaptive threshold\")", _enum(("adaptive", "fixed")), default="fixed",
         default_doc="`fixed`"),
+    Key("disturbance_window", "integer: 0, or 3 or more samples", "with `arming: evidence`, the disturbance test: "
+        "over the first this many samples of a detection, the residual is fitted as a sensor fault's step or ramp "
+        "and as an input disturbance's free response (the multimodel's slowest pole); when the free response "
+        "explains it to the noise and better, the detection is withdrawn (not a sensor fault: the compensation is "
+        "released and detection re-arms on the measurement's settling; docs/method.md, \"Disturbance test\"). "
+        "0: no test", _int(0, MAX_STEPS), default=0),
     Key("rearm", "integer >= 1", "consecutive samples with \\|r - baseline\\| < nu that end a detection (the fault "
         "is gone)", _int(1, MAX_STEPS), default=30),
     Key("noise_std", "number >= 0", "measurement noise of the calibration runs", _num(minimum=0),

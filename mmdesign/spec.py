@@ -110,6 +110,7 @@ class DetectorSpec:
     confirm_drift: float = 0.2  # MIMO, confirm > 0: a sensor fault's estimate moves less than this (relative)
     confirm_spread: float = 0.25  # MIMO, confirm > 0: the other residuals stay below this (relative)
     threshold: str = "fixed"  # 'fixed': one calibrated drift nu; 'adaptive': nu + kappa |m_r| set at each arming
+    disturbance_window: int = 0  # samples from a detection's onset to the disturbance test (0: no test; evidence)
 
 
 @dataclass(frozen=True)
@@ -596,6 +597,17 @@ def _read_detector(ck: Checker) -> DetectorSpec | None:
             ck.fail(p + ("threshold",), "is 'adaptive' with arming: fixed",
                     "arming: evidence (the adaptive threshold measures the residual's creep when detection arms)")
             kw["threshold"] = None
+    if "disturbance_window" in sec:
+        kw["disturbance_window"] = ck.integer(p + ("disturbance_window",), low=0, high=MAX_STEPS,
+                                              what="0 (no test) or a window of at least 3 samples")
+        if kw["disturbance_window"] is not None and 0 < kw["disturbance_window"] < 3:
+            ck.fail(p + ("disturbance_window",), f"is {kw['disturbance_window']}",
+                    "0 (no test) or a window of at least 3 samples (two fits of two parameters each)")
+            kw["disturbance_window"] = None
+        elif kw["disturbance_window"] and kw.get("arming", "fixed") != "evidence":
+            ck.fail(p + ("disturbance_window",), "is set with arming: fixed",
+                    "arming: evidence (a withdrawn detection is re-armed on the measurement's settling)")
+            kw["disturbance_window"] = None
     if any(v is None for v in kw.values()):
         return None
     return DetectorSpec(**kw)

@@ -1,6 +1,6 @@
 # yaml-language-server: $schema=../mmdesign/spec.schema.json
 # mmdesign: written by `mmdesign identify reactor_plant.yaml --excite`; every section but partial_models and name is the source's, controller and supervisor as its identification.spec gives them.
-# mmdesign: Source sha256 a4100fd1ec2f0ef6; data: excitation of the plant (seed 1, 1800 samples, levels in [0, 230], holds of 30-120 samples, noise 0.05).
+# mmdesign: Source sha256 59a8a4c88f036c07; data: excitation of the plant (seed 1, 1800 samples, levels in [0, 230], holds of 30-120 samples, noise 0.05).
 # mmdesign: Validation NRMSE 0.0554, RMSE 0.5271, peak error 1.761 at k = 1480; training input range [0, 220.551].
 # The jacketed batch reactor from first principles, the plant of which the paper's section 6.2
 # identifies a multimodel (docs/identification.md). specs/reactor_plant.yaml is the source: its
@@ -106,10 +106,14 @@ fault: {F: 1.0}
 # estimate and the measurement have been settled for 20 samples in a row (docs/method.md). Its drift is
 # adaptive: set at each arming from the residual's own creep there (nu + kappa |m_r|), so the spec's own
 # plant keeps a tight drift and a plant far from the model a larger one (docs/method.md, "Adaptive threshold").
+# A detection is confirmed over its first 70 minutes: a residual that follows the plant's free response (a heat
+# loss, an input disturbance) rather than a sensor fault's step or ramp is withdrawn and left to the
+# integrator (docs/method.md, "Disturbance test").
 compensation: gated
 detector: {false_alarm_rate: 1.0e-6, forgetting: 0.02, settle: 20, rearm: 30, noise_std: 0.05, seeds: 3,
            reference_tolerance: 0.01,   # K: a reference that moves less per sample is not a new reference
-           arming: evidence, plants: 16, threshold: adaptive}
+           arming: evidence, plants: 16, threshold: adaptive,
+           disturbance_window: 35}      # samples (70 min): the disturbance test's window
 observer: {decay_rate: max}       # the largest certified: it depends on the identified poles
 controller:
   # LQ weights: K^-2 on the states, (K s)^-2 on the integral state

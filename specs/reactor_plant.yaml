@@ -109,10 +109,14 @@ fault: {F: 1.0}
 # estimate and the measurement have been settled for 20 samples in a row (docs/method.md). Its drift is
 # adaptive: set at each arming from the residual's own creep there (nu + kappa |m_r|), so the spec's own
 # plant keeps a tight drift and a plant far from the model a larger one (docs/method.md, "Adaptive threshold").
+# A detection is confirmed over its first 70 minutes: a residual that follows the plant's free response (a heat
+# loss, an input disturbance) rather than a sensor fault's step or ramp is withdrawn and left to the
+# integrator (docs/method.md, "Disturbance test").
 compensation: gated
 detector: {false_alarm_rate: 1.0e-6, forgetting: 0.02, settle: 20, rearm: 30, noise_std: 0.05, seeds: 3,
            reference_tolerance: 0.01,   # K: a reference that moves less per sample is not a new reference
-           arming: evidence, plants: 16, threshold: adaptive}
+           arming: evidence, plants: 16, threshold: adaptive,
+           disturbance_window: 35}      # samples (70 min): the disturbance test's window
 observer: {decay_rate: max}       # the largest certified: it depends on the identified poles
 controller:
   # LQ weights: K^-2 on the states, (K s)^-2 on the integral state. The zones' integral weights grow with

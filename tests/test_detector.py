@@ -115,6 +115,42 @@ def test_adaptive_threshold_is_set_at_arming_from_the_residuals_creep_and_frozen
     assert np.all(rep.nu_added[k0:] == rep0.nu_added[k0])
 
 
+def _with_test(det: DetectorDesign, window: int = 30, pole: float = 0.95) -> DetectorDesign:
+    return dataclasses.replace(det, disturbance_window=window, disturbance_pole=pole,
+                               disturbance_margin=25.0 * SIGMA ** 2, disturbance_fit=2.0 * window * SIGMA ** 2)
+
+
+def test_disturbance_test_withdraws_a_free_response_and_keeps_steps_and_ramps():
+    """Over the first W samples of a detection the residual is fitted as a sensor fault's step or ramp
+    (alpha + beta n) and as an input disturbance's free response (alpha + beta p^n): a residual that
+    settles with the pole p is withdrawn at the W-th sample (released, nothing reported, disarmed until
+    the measurement has settled again); a step, a ramp and an intermittent fault stay detected; W = 0 is
+    the detector without the test, sample for sample."""
+    r0, y0, y_ref = _transient(900)
+    k0, det = 450, _det("evidence")
+    tested = _with_test(det)
+    n = np.clip(np.arange(len(r0)) - k0, 0, None)
+    free = -2.0 * (1.0 - 0.95 ** n)  # a heat loss: the residual settles with the plant's pole
+    step, ramp = 3.0 * (n > 0) + 3.0 * (np.arange(len(r0)) == k0), 0.03 * n
+    on = (np.arange(len(r0)) >= k0) & ((np.arange(len(r0)) - k0) % 60 < 30) & (np.arange(len(r0)) < k0 + 240)
+    for fault in (free, step, ramp, 3.0 * on):
+        a, b = replay(det, r0 + fault, y0, y_ref), replay(dataclasses.replace(tested, disturbance_window=0),
+                                                        r0 + fault, y0, y_ref)
+        assert np.array_equal(a.detected, b.detected) and np.array_equal(a.state[:15], b.state[:15])
+        assert not b.window_count.any()
+    rep = replay(tested, r0 + free, y0, y_ref)
+    onset = int(np.argmax(rep.detected))
+    assert k0 <= onset < k0 + 10, onset
+    assert rep.detected[onset:onset + 29].all() and not rep.detected[onset + 29:].any()  # withdrawn at n = W - 1
+    assert rep.correction[onset + 29] == 0.0 and not rep.armed[onset + 30:onset + 40].any()  # and disarmed
+    assert rep.armed[-100:].all()  # re-armed once settled, at the new level, without a new alarm
+    assert np.array_equal(replay(det, r0 + free, y0, y_ref).detected[onset:], np.ones(len(r0) - onset))  # untested
+    for fault in (step, ramp, 3.0 * on):  # sensor faults: the detection is kept, as without the test
+        a, b = replay(det, r0 + fault, y0, y_ref), replay(tested, r0 + fault, y0, y_ref)
+        assert a.detected[k0:k0 + 60].any() and np.array_equal(a.detected, b.detected), fault[k0 + 5]
+        assert np.allclose(a.correction, b.correction, rtol=0, atol=0)
+
+
 # ---------------------------------------------------------------------------------------------
 # Issue 16 on the nonlinear reactor: plants the calibration did not see
 
@@ -166,6 +202,45 @@ def test_detection_holds_on_drawn_and_perturbed_reactor_plants(gated_reactor):
 
 
 @pytest.mark.slow
+def test_heat_loss_is_withdrawn_and_sensor_drifts_kept_on_drawn_and_perturbed_reactor_plants(gated_reactor):
+    """The disturbance test (detector.disturbance_window) on the spec's plant, the issue's perturbed plant
+    and two drawn ones the calibration did not see: the 30 W heat loss is detected, withdrawn at the end
+    of the window and left to the integrator (no detection afterwards; the hold after it within 0.5 K RMS
+    of off, against about 3 K when compensated as a sensor fault); a 1 K/h drift and a +3 K step stay
+    detected from their onset to the cooling, as without the test."""
+    from mmdesign.campaign import plant_cases
+    from mmdesign.reference import simulate
+
+    d, plant = gated_reactor
+    spec, w = d.spec, d.detector.disturbance_window
+    assert w > 0 and d.detector.disturbance_pole == pytest.approx(
+        max(float(np.max(np.abs(np.linalg.eigvals(np.asarray(m.A))))) for m in spec.partial_models))
+    untested = dataclasses.replace(d, detector=dataclasses.replace(d.detector, disturbance_window=0))
+    p = dict(spec.plant.parameters)
+    from mmdesign.plant import NonlinearPlant
+    from mmdesign.uncertainty import draw_plant
+
+    plants = [plant, _perturbed(spec, hA_i0=0.8 * p["hA_i0"], A_o=1.2 * p["A_o"], Qr_ref=25.0)]
+    plants += [NonlinearPlant(draw_plant(spec.plant, seed)[0], spec.sampling_time) for seed in (7, 8)]
+    cases = {sc.name: dataclasses.replace(sc, seed=4) for sc in plant_cases(spec)}
+    heat = cases["heat_loss"]
+    k0 = heat.disturbance.start
+    for i, pl in enumerate(plants):
+        off, gated, held = (simulate(dd, heat, ftc=m, plant=pl) for dd, m in ((d, "off"), (d, "gated"),
+                                                                              (untested, "gated")))
+        onsets = np.nonzero(np.diff(np.concatenate([[0], gated.detected])) == 1)[0]
+        assert len(onsets) == 1 and k0 <= onsets[0] < k0 + 10, (i, onsets)  # taken for a sensor fault at first
+        assert not gated.detected[onsets[0] + w:].any(), i  # then withdrawn: not a sensor fault
+        assert held.detected[onsets[0]:600].all(), i  # without the test it is compensated to the end
+        assert _rms(gated, k0, 600) <= _rms(off, k0, 600) + 0.5, (i, _rms(gated, k0, 600), _rms(off, k0, 600))
+        assert _rms(held, k0, 600) > _rms(off, k0, 600) + 2.0, i
+        for name in ("slow_drift", "sensor_step"):
+            sc = cases[name]
+            a, b = simulate(d, sc, ftc="gated", plant=pl), simulate(untested, sc, ftc="gated", plant=pl)
+            assert np.array_equal(a.detected, b.detected) and a.detected[sc.fault.start + 15:600].all(), (i, name)
+
+
+@pytest.mark.slow
 def test_fixed_arming_detector_in_c_matches_the_reference(gated_reactor):
     """The shipped specs arm on evidence; the fixed-count detector (arming: fixed, the default) is
     generated and verified too: C against Python at 1e-9, every scenario and mode."""
@@ -193,6 +268,7 @@ def test_evidence_arming_detector_in_c_matches_the_reference_on_a_drawn_plant(ga
     from mmdesign.verify import verify_design
 
     from mmdesign.build import compiled_controller
+    from mmdesign.campaign import plant_cases
     from mmdesign.reference import simulate_with
 
     d, plant = gated_reactor
@@ -206,6 +282,13 @@ def test_evidence_arming_detector_in_c_matches_the_reference_on_a_drawn_plant(ga
         for sc in d.spec.scenarios:  # and `detected` identical, sample for sample
             py, cc = simulate(d, sc, ftc="gated", plant=p), simulate_with(c, d, sc, ftc="gated", plant=p)
             assert np.array_equal(py.detected, cc.detected), sc.name
+        heat = next(sc for sc in plant_cases(d.spec) if sc.name == "heat_loss")  # the disturbance test's path
+        py, cc = simulate(d, heat, ftc="gated", plant=p), simulate_with(c, d, heat, ftc="gated", plant=p)
+        onset = int(np.argmax(py.detected))
+        assert py.detected.any() and not py.detected[onset + d.detector.disturbance_window:].any()  # withdrawn
+        assert np.array_equal(py.detected, cc.detected)
+        span = float(np.ptp(py.u))
+        assert np.max(np.abs(py.u - cc.u)) <= 1e-9 * span and np.max(np.abs(py.f_hat - cc.f_hat)) <= 1e-9 * np.ptp(py.f_hat)
         sc = d.spec.scenarios[0]
         tr = simulate(d, sc, ftc="gated", plant=p)
         rep = replay(d.detector, tr.f_hat, tr.y_meas, tr.y_ref)
