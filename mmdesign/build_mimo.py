@@ -66,6 +66,11 @@ class MimoLib:
         self.step_fn = getattr(self.dll, f"{name}_step")
         self.step_fn.argtypes = [ctypes.c_void_p, ctypes.POINTER(real), ctypes.POINTER(real), ctypes.POINTER(Out)]
         self.step_fn.restype = None
+        self.VecU = real * mm.m
+        for attr, fn in (("reset_fn", "reset"), ("track_fn", "track")):  # (s, y_meas[NY], u_applied[NU])
+            f = getattr(self.dll, f"{name}_{fn}")
+            f.argtypes, f.restype = [ctypes.c_void_p, ctypes.POINTER(real), ctypes.POINTER(real)], None
+            setattr(self, attr, f)
         self.out = Out()
 
 
@@ -99,6 +104,17 @@ class CompiledMimo:
         return MimoStep(np.array(o.u[:], dtype=float), np.array(o.f_hat[:], dtype=float), int(o.active),
                         int(o.status), np.array(o.xhat[:], dtype=float), np.array([row[:] for row in o.u_i], dtype=float),
                         np.array(o.J[:], dtype=float), int(o.detected))
+
+
+    def reset_at(self, y_meas: np.ndarray, u_applied: np.ndarray) -> None:
+        """``<name>_reset(s, y_meas, u_applied)``: the bumpless re-initialisation (the mode is kept)."""
+        L = self.lib
+        L.reset_fn(L.state, L.Vec(*map(float, y_meas)), L.VecU(*map(float, u_applied)))
+
+    def track(self, y_meas: np.ndarray, u_applied: np.ndarray) -> None:
+        """``<name>_track(s, y_meas, u_applied)``: one sample of manual mode (no output)."""
+        L = self.lib
+        L.track_fn(L.state, L.Vec(*map(float, y_meas)), L.VecU(*map(float, u_applied)))
 
 
 def build_mimo_library(sources: dict[str, str], d: MimoDesign, precision: str | None = None,

@@ -19,9 +19,9 @@ from .design.mimo import MimoDesign
 from .detector import REFERENCE_RESOLUTION
 from .detector_mimo import CHANGE_TOLERANCE
 from .errors import DesignError
-from .keys import DEFAULT_MAX_HOLD
 from .model_mimo import MimoMultimodel
-from .reference_mimo import initial_state_mimo
+from .reference import recovery_samples
+from .reference_mimo import equilibrium_offsets, initial_state_mimo
 from .spec import ControllerSpec, DetectorSpec, ObserverSpec, Spec, SupervisorSpec
 from .switching import uses_cost
 from .version import __version__
@@ -38,16 +38,10 @@ COVERED_VALUES: dict[str, tuple] = {
     "supervisor.transfer": ("bumpless", "none"),
     "compensation": ("off", "always", "gated"),
     "detector.arming": ("fixed",),
-    "controller.max_hold": (DEFAULT_MAX_HOLD,),  # the sensor-loss guard is not in the MIMO C
-    "controller.u_safe": (None,),
-    "controller.input_limit": (ControllerSpec.__dataclass_fields__["input_limit"].default,),
 }
 """Spec values the MIMO C implements; any other value of these keys is refused."""
 
 WHY = {
-    "controller.max_hold": "the sensor-loss guard",
-    "controller.u_safe": "the sensor-loss guard",
-    "controller.input_limit": "the sensor-loss guard",
     "detector.arming": "evidence arming of the detectors",
     "observer.harmonics": "internal-model oscillators",
 }
@@ -126,8 +120,7 @@ def refuse_uncovered_spec(spec: Spec) -> None:
     values = {"observer.kind": spec.observer.kind, "observer.synthesis": spec.observer.synthesis,
               "observer.harmonics": tuple(spec.observer.harmonics), "supervisor.criterion": spec.supervisor.criterion,
               "supervisor.transfer": spec.supervisor.transfer, "compensation": spec.compensation,
-              "detector.arming": spec.detector.arming, "controller.max_hold": spec.controller.max_hold,
-              "controller.u_safe": spec.controller.u_safe, "controller.input_limit": spec.controller.input_limit}
+              "detector.arming": spec.detector.arming}
     for key, allowed in COVERED_VALUES.items():
         value = values[key]
         if not any(_same(value, a) and (a is None) == (value is None) for a in allowed):
@@ -170,8 +163,9 @@ def type_sizes_mimo(d: MimoDesign, precision: str) -> dict[str, int]:
     nx, nm, m, q, pt = mm.n + mm.q, mm.Nm, mm.m, mm.q, len(mm.tracked)
     det = d.detector is not None
     gate = det and d.spec.detector.confirm > 0  # the isolation gate's state
-    reals = nx + nm * pt + m + 3 * nm + det * (pt + 1 + 7 * q) + gate * q
-    ints = 3 + det * (1 + 3 * q) + gate * 2 * q
+    guard = q + pt  # f-hat(k-1) and the last valid references (the sensor-loss guard)
+    reals = nx + nm * pt + m + 3 * nm + guard + det * (pt + 1 + 8 * q) + gate * q
+    ints = 3 + 4 + det * (2 + 3 * q) + gate * 2 * q
     state_reserved = precision == "double" and ints % 2 == 1
     out = r * (m + q + nx + nm * m + nm) + 4 * (3 + (precision == "double"))
     return {"state": r * reals + 4 * (ints + state_reserved), "out": out, "state_reserved": state_reserved}
@@ -188,14 +182,15 @@ def context_mimo(d: MimoDesign, precision: str | None = None, firmware: Path | N
     real = "float" if precision == "float" else "double"
     suffix = "f" if real == "float" else ""
     ctrl, sup = spec.controller, spec.supervisor
-    kep = sup.transfer == "bumpless" or sup.criterion == "fictitious_reference"
     blocks = []
+    xeq, xoff = equilibrium_offsets(d)
     for i, (model, blk, lq) in enumerate(zip(spec.partial_models, mm.blocks, d.bank)):
         affine = model.affine
         u_off = (np.asarray(model.operating_point.u, dtype=float) + lq.k_x @ model.operating_point.x) if affine else None
         blocks.append({"i": i, "n": model.n, "off": blk.start, "A": _lists(model.A), "B": _lists(model.Bm),
                        "C": _lists(model.Cm), "kx": _lists(lq.k_x), "ke": _lists(lq.k_e),
-                       "kep": _lists(np.linalg.pinv(lq.k_e)) if kep else None,
+                       "kep": _lists(np.linalg.pinv(lq.k_e)),  # the back-calculations of _track and _reset too
+                       "xeq": _lists(xeq[i]), "xoff": _lists(xoff[i]) if affine else None,
                        "a": _lists(model.a) if affine else None,
                        "c0": _lists(np.atleast_1d(model.c0) * np.ones(mm.p)) if affine else None,
                        "u_off": _lists(u_off) if affine else None})
@@ -208,10 +203,14 @@ def context_mimo(d: MimoDesign, precision: str | None = None, firmware: Path | N
         "fmax": "fmax" + suffix, "fabs": "fabs" + suffix,
         "Nm": mm.Nm, "n": mm.n, "nx": mm.n + mm.q, "m": mm.m, "p": mm.p, "q": mm.q, "pt": len(tracked),
         "tracked": tracked, "tracked_text": "[" + ", ".join(str(j) for j in tracked) + "]",
-        "orders": list(spec.orders), "blocks": blocks, "kep": kep,
+        "orders": list(spec.orders), "blocks": blocks, "kep": True,
+        "law_kept": sup.transfer == "bumpless" or sup.criterion == "fictitious_reference",  # u_law is read
         "centers": _lists(mm.centers), "sigma": _lists(mm.sigma), "Ebar": _lists(g.Ebar), "Kbar": _lists(g.Kbar),
         "F": _lists(mm.F), "z0": _lists(initial_state_mimo(d).z),
         "u_min": vec(ctrl.u_min), "u_max": vec(ctrl.u_max), "u_initial": vec(ctrl.u_initial),
+        "u_safe": vec(ctrl.safe_input), "input_limit": ctrl.input_limit, "input_limit_text": f"{ctrl.input_limit:g}",
+        "max_hold": int(ctrl.max_hold), "recover": recovery_samples(d),  # type: ignore[arg-type]
+        "Fpinv": _lists(np.linalg.pinv(mm.F)),
         "T": mm.T, "T_text": f"{mm.T:g}", "alpha_text": f"{g.alpha:.6g}",
         "decay": float(np.exp(-sup.delta)), "zeta": sup.zeta, "beta": sup.beta, "keep": 1.0 - sup.hysteresis,
         "dwell": int(sup.dwell), "criterion": sup.criterion, "transfer": sup.transfer,
@@ -220,8 +219,8 @@ def context_mimo(d: MimoDesign, precision: str | None = None, firmware: Path | N
         "compensation": next(c.macro for c in COMPENSATION if c.name == spec.compensation),
         "compensation_mode": spec.compensation,
         "modes": [{"macro": c.macro, "value": c.value, "meaning": c.meaning} for c in COMPENSATION],
-        "status_bits": [{"macro": c.macro, "value": c.value, "meaning": c.meaning} for c in STATUS
-                        if c.name in ("saturated", "integrator_held")],
+        "status_bits": [{"macro": c.macro, "value": c.value,
+                         "meaning": c.meaning.format(input_limit=f"{ctrl.input_limit:g}")} for c in STATUS],
         "detector": None if d.detector is None else [
             {"lam": det.forgetting, "nu": det.nu, "h": det.h, "settle": int(det.settle), "rearm": int(det.rearm)}
             for det in d.detector],

@@ -66,14 +66,12 @@ J, detected, status)."""
 
 
 def python_stepper(d: MimoDesign, ftc: str) -> Stepper:
-    """The Python reference as a :data:`Stepper` (status: bit 2 saturated, bit 4 held, as the C's)."""
+    """The Python reference as a :data:`Stepper` (status: the C's bits, mmdesign.codes.STATUS)."""
     state = [initial_state_mimo(d)]
-    bumpless = d.spec.supervisor.transfer == "bumpless"
 
     def step(y: np.ndarray, y_ref: np.ndarray) -> tuple:
         state[0], o = controller_step_mimo(d, state[0], y, y_ref, ftc)
-        status = (2 if o.saturated else 0) | (4 if (o.held or (bumpless and o.saturated)) else 0)
-        return o.u, o.f_hat, o.active, o.xhat, o.u_i, o.J, o.detected, status
+        return o.u, o.f_hat, o.active, o.xhat, o.u_i, o.J, o.detected, o.status
     return step
 
 

@@ -195,16 +195,16 @@ def test_misra_finds_nothing_outside_the_deviation_record(duo_gated):
 # --------------------------------------------------------------------------- what the MIMO C covers
 
 
-@pytest.mark.parametrize("old, new, what", [
-    ("  u_initial: 0", "  u_initial: 0\n  max_hold: 10", "controller.max_hold"),
-    ("  u_initial: 0", "  u_initial: 0\n  u_safe: 0", "controller.u_safe"),
+@pytest.mark.parametrize("old, new, shown", [
+    ("  u_initial: 0", "  u_initial: 0\n  max_hold: 10", "static const uint32_t DUO_MAX_HOLD = 10u;"),
+    ("  u_initial: 0", "  u_initial: 0\n  u_safe: [1, -1]", "DUO_U_SAFE[2] = { 1.0, -1.0 };"),
+    ("  u_initial: 0", "  u_initial: 0\n  input_limit: 100", "DUO_INPUT_LIMIT = 100.0;"),
 ])
-def test_a_spec_key_the_mimo_c_does_not_cover_is_refused_in_one_line(old, new, what, duo_d):
+def test_the_sensor_loss_guard_keys_are_covered_by_the_mimo_c(old, new, shown, duo_d):
+    """controller.max_hold, u_safe and input_limit were refused until the MIMO C had the guard (they are
+    now rendered into it; tests/test_mimo_guard.py checks the guard against the reference)."""
     d = dataclasses.replace(duo_d, spec=duo(old, new))
-    with pytest.raises(DesignError) as exc:
-        render(d)
-    msg = str(exc.value)
-    assert len(msg.splitlines()) == 1 and what in msg and "issue 19" in msg, msg
+    assert shown in render(d)["duo.c"]
 
 
 def test_a_design_field_added_later_is_refused_until_the_c_covers_it(duo_d):

@@ -1,12 +1,12 @@
 """Fuzzing the MIMO controller API (issue 19) under AddressSanitizer and UndefinedBehaviorSanitizer.
 
 Hypothesis draws sequences of ``<name>_step`` (y_meas[NY], y_ref[NY], each entry NaN, infinite, subnormal,
-huge or ordinary), ``_set_compensation`` with any mode and ``_init``. The sanitized harness
-(templates/fuzz_mimo_main.c.j2) runs every call on two states, the second with the untracked
-references zeroed, and checks after every step: the same output bytes (untracked references are not
-read), each u_l within its limits, the active index and the detected mask in range, finite outputs while
-the inputs are finite and moderate; any sanitizer report aborts it. The MIMO C has no sensor-loss guard
-(docs/method.md, "The MIMO C"), so a NaN reading may poison its state: that is not checked here.
+huge or ordinary), ``_set_compensation`` with any mode, ``_init``, ``_reset`` and ``_track`` (u_applied from
+the y_ref entries). The sanitized harness (templates/fuzz_mimo_main.c.j2) runs every call on two states,
+the second with the untracked references zeroed, and checks after every step: the same output bytes
+(untracked references are not read), each u_l within its limits, the active index and the detected mask
+in range, and every output finite whatever the inputs (the sensor-loss guard and the state check,
+docs/method.md, "The MIMO C"); any sanitizer report aborts it.
 """
 from __future__ import annotations
 
@@ -31,8 +31,7 @@ from .test_mimo import DUO, duo
 pytestmark = pytest.mark.slow  # fuzzes the compiled step
 
 SANITIZE = ["-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-fno-omit-frame-pointer", "-g"]
-STEP, SET_COMPENSATION, INIT = range(3)
-SANE = 1e4  # |inputs| up to this (the duo's outputs are of order 1): the outputs must stay finite
+STEP, SET_COMPENSATION, INIT, RESET, TRACK = range(5)
 TRACK_FIRST = (("controller:\n  Q:", "controller:\n  tracked: [0]\n  Q:"),  # y_ref[1] is then not read
                ("reference: [[0, [0.5, 0.2]], [60, [0.8, 0.6], 10]]", "reference: [[0, 0.5], [60, 0.8, 10]]"))
 CASES = {"duo_gated": (GATED_DUO,), "duo_tracked": (*TRACK_FIRST, GATED_DUO)}
@@ -49,8 +48,7 @@ def spec_of(case: str):
 
 
 def harness_source(d, precision: str) -> str:
-    ctx = context_mimo(d, precision) | {"sane": repr(SANE), "sane_text": f"{SANE:g}",
-                                       "sane_note": "moderate inputs of a loop that is stable"}
+    ctx = context_mimo(d, precision)
     return environment().get_template("fuzz_mimo_main.c.j2").render(ctx)
 
 
@@ -99,7 +97,9 @@ def records(p: int, scale: float) -> st.SearchStrategy[list]:
         st.tuples(st.just(STEP), vec, vec), st.tuples(st.just(STEP), calm, calm),
         st.tuples(st.just(SET_COMPENSATION), st.lists(st.integers(-3, 9).map(float), min_size=p, max_size=p),
                   st.just([0.0] * p)),
-        st.tuples(st.just(INIT), st.just([0.0] * p), st.just([0.0] * p))).map(lambda r: [r[0], *r[1], *r[2]])
+        st.tuples(st.just(INIT), st.just([0.0] * p), st.just([0.0] * p)),
+        st.tuples(st.sampled_from([RESET, TRACK]), vec, vec), st.tuples(st.sampled_from([RESET, TRACK]), calm, calm),
+    ).map(lambda r: [r[0], *r[1], *r[2]])
 
 
 COMBOS = [(c, p) for c in CASES for p in ("double", "float")]
@@ -143,7 +143,8 @@ def test_fuzz_mimo_invariants_can_fail(tmp_path, bug, calls):
 
     d = design(spec_of("duo_tracked"))
     c = render(d)["duo.c"]
-    mutated = {"untracked reference read": c.replace("yc[0] = y_ref[0];", "yc[0] = y_ref[0] + y_ref[1];"),
+    mutated = {"untracked reference read": c.replace("s->ref_valid[0] = second[0];",
+                                                     "s->ref_valid[0] = second[0] + second[1];"),
                "mode check": c.replace("        result = -1;\n", "        s->compensation = mode;\n")}[bug]
     assert mutated != c
     exe = build_harness(d, "double", tmp_path, mutated, sanitize=False)

@@ -10,6 +10,7 @@
  */
 #include "three_tank.h"
 
+#include <float.h>
 #include <math.h>
 #include <stdint.h>
 
@@ -32,6 +33,16 @@ static const three_tank_real_t THREE_TANK_C0[3][3] = {
     { 0.0, 1.0, 0.0 },
     { 0.0, 0.0, 1.0 }
 };
+
+/* equilibrium per unit input (I - A_0)^-1 B_0 (n_i x m), for _reset() (0: no equilibrium) */
+static const three_tank_real_t THREE_TANK_XEQ0[3][2] = {
+    { 1.0103628781767235, 0.35796736013738273 },
+    { 0.35796736166675064, 0.35796735975715577 },
+    { 0.6841651201253021, 0.35796736010049107 }
+};
+
+/* (I - A_0)^-1 a_0: the equilibrium the operating point adds, for _reset() */
+static const three_tank_real_t THREE_TANK_XOFF0[3] = { -13.683302406282156, -7.159347215478139, -10.421324814515884 };
 
 /* LQ state gain K_x0 (m x n_i) of K_0 = [K_x0, K_e0], eq. (6) */
 static const three_tank_real_t THREE_TANK_KX0[2][3] = {
@@ -63,6 +74,16 @@ static const three_tank_real_t THREE_TANK_C1[3][3] = {
     { 0.0, 0.0, 1.0 }
 };
 
+/* equilibrium per unit input (I - A_1)^-1 B_1 (n_i x m), for _reset() (0: no equilibrium) */
+static const three_tank_real_t THREE_TANK_XEQ1[3][2] = {
+    { 1.51554431271253, 0.5369510419529703 },
+    { 0.5369510419479158, 0.5369510424723757 },
+    { 1.0262476776959502, 0.5369510423935829 }
+};
+
+/* (I - A_1)^-1 a_1: the equilibrium the operating point adds, for _reset() */
+static const three_tank_real_t THREE_TANK_XOFF1[3] = { -30.787430329964963, -16.108531302608725, -23.447980832685957 };
+
 /* LQ state gain K_x1 (m x n_i) of K_1 = [K_x1, K_e1], eq. (6) */
 static const three_tank_real_t THREE_TANK_KX1[2][3] = {
     { 5.797474701775374, 0.3435493834136196, 1.667305655376826 },
@@ -93,6 +114,16 @@ static const three_tank_real_t THREE_TANK_C2[3][3] = {
     { 0.0, 0.0, 1.0 }
 };
 
+/* equilibrium per unit input (I - A_2)^-1 B_2 (n_i x m), for _reset() (0: no equilibrium) */
+static const three_tank_real_t THREE_TANK_XEQ2[3][2] = {
+    { 1.9759798232876284, 0.6711887973344449 },
+    { 0.6711887925966038, 0.6711887955391482 },
+    { 1.3235843087247947, 0.6711887972154198 }
+};
+
+/* (I - A_2)^-1 a_2: the equilibrium the operating point adds, for _reset() */
+static const three_tank_real_t THREE_TANK_XOFF2[3] = { -51.26540019821038, -25.16957949773419, -38.21748991153122 };
+
 /* LQ state gain K_x2 (m x n_i) of K_2 = [K_x2, K_e2], eq. (6) */
 static const three_tank_real_t THREE_TANK_KX2[2][3] = {
     { 6.0292183866124684, 0.23109825317585342, 1.4206884952757868 },
@@ -110,7 +141,7 @@ static const three_tank_real_t THREE_TANK_KE[3][2][2] = {
     { { -0.12705505671347644, 6.716488221533798e-05 }, { 0.0015198148911234133, -0.12973138298645503 } },
     { { -0.12652366215971636, 7.952370950351538e-05 }, { 0.0009854267723340417, -0.12883412913792922 } }
 };
-/* K_ei^+ (p_t x m), their pseudo-inverses: the bumpless back-calculation */
+/* K_ei^+ (p_t x m), their pseudo-inverses: the back-calculations (bumpless transfer, _track, _reset) */
 static const three_tank_real_t THREE_TANK_KEP[3][2][2] = {
     { { -7.81599498647048, 0.0033444500719357786 }, { -0.1541978608730646, -7.611700376380441 } },
     { { -7.870652446524312, -0.004074815456056143 }, { -0.09220540562905742, -7.708282837542994 } },
@@ -156,8 +187,14 @@ static const three_tank_real_t THREE_TANK_KBAR[12][3] = {
     { 0.009462856685302693, 0.003715983117664447, -0.013897923968387243 }
 };
 
-/* F (p x q), the sensor fault directions */
+/* F (p x q), the sensor fault directions, and F^+ (q x p), for _reset() */
 static const three_tank_real_t THREE_TANK_F[3][3] = {
+    { 1.0, 0.0, 0.0 },
+    { 0.0, 1.0, 0.0 },
+    { 0.0, 0.0, 1.0 }
+};
+
+static const three_tank_real_t THREE_TANK_FPINV[3][3] = {
     { 1.0, 0.0, 0.0 },
     { 0.0, 1.0, 0.0 },
     { 0.0, 0.0, 1.0 }
@@ -172,10 +209,17 @@ static const three_tank_real_t THREE_TANK_U_MAX[2] = { 100.0, 100.0 };
 
 static const three_tank_real_t THREE_TANK_U_INITIAL[2] = { 30.0, 30.0 };
 
-static const three_tank_real_t THREE_TANK_T = 5.0;     /* sampling time T */
+/* u_safe: the input of a lost sensor or a corrupted state (ml/s) */
+static const three_tank_real_t THREE_TANK_U_SAFE[2] = { 0.0, 0.0 };
+
+static const three_tank_real_t THREE_TANK_T = 5.0;                     /* sampling time T */
+static const three_tank_real_t THREE_TANK_INPUT_LIMIT = 1000000000.0;  /* |y_j|, |y_c,j| beyond: invalid */
+static const three_tank_real_t THREE_TANK_REAL_MAX = DBL_MAX;          /* the largest finite value */
+static const uint32_t THREE_TANK_MAX_HOLD = 50u;                       /* invalid samples in a row before u_safe */
+static const uint32_t THREE_TANK_RECOVER = 572u;                       /* samples of ESTIMATE_INVALID after the sensor is back */
 /* Supervisor: criterion activation, transfer bumpless (docs/spec.md, "supervisor") */
-static const three_tank_real_t THREE_TANK_KEEP = 0.8;  /* 1 - hysteresis: switch if J_c < KEEP J_active */
-static const uint32_t THREE_TANK_DWELL = 5u;           /* minimum dwell time, samples */
+static const three_tank_real_t THREE_TANK_KEEP = 0.8;                  /* 1 - hysteresis: switch if J_c < KEEP J_active */
+static const uint32_t THREE_TANK_DWELL = 5u;                           /* minimum dwell time, samples */
 static const three_tank_real_t THREE_TANK_ZERO = 0.0;
 static const three_tank_real_t THREE_TANK_ONE = 1.0;
 /* Fault detectors, one per fault j (docs/method.md, "MIMO", detection and isolation), calibrated by mmdesign design */
@@ -395,10 +439,81 @@ static three_tank_real_t three_tank_detector(three_tank_state_t *s, uint32_t j, 
     return correction;
 }
 
+/* 1 when every one of the n values is finite (not NaN, not infinite). */
+static int32_t three_tank_reals_finite(const three_tank_real_t *v, uint32_t count)
+{
+    int32_t ok = 1;
+    uint32_t i;
+
+    for (i = 0u; i < count; ++i) {
+        if (!(fabs(v[i]) <= THREE_TANK_REAL_MAX)) {
+            ok = 0;
+        }
+    }
+    return ok;
+}
+
+/* 1 when every real of the state is finite: a corrupted state (a bit flip, a wild write) is caught
+ * before it reaches u. */
+static int32_t three_tank_state_finite(const three_tank_state_t *s)
+{
+    int32_t ok = 1;
+    uint32_t i;
+
+    for (i = 0u; i < THREE_TANK_NM; ++i) {
+        if (three_tank_reals_finite(s->e_i[i], THREE_TANK_NT) == 0) {
+            ok = 0;
+        }
+    }
+    if ((three_tank_reals_finite(s->z, THREE_TANK_NX) == 0) || (three_tank_reals_finite(s->u_prev, THREE_TANK_NU) == 0)
+        || (three_tank_reals_finite(s->mu_prev, THREE_TANK_NM) == 0) || (three_tank_reals_finite(s->S, THREE_TANK_NM) == 0)
+        || (three_tank_reals_finite(s->J, THREE_TANK_NM) == 0) || (three_tank_reals_finite(s->f_hat_prev, THREE_TANK_NF) == 0)
+        || (three_tank_reals_finite(s->ref_valid, THREE_TANK_NT) == 0)) {
+        ok = 0;
+    }
+    if ((three_tank_reals_finite(s->ref_prev, THREE_TANK_NT) == 0) || (three_tank_reals_finite(&s->changes, 1u) == 0)
+        || (three_tank_reals_finite(s->det_b, THREE_TANK_NF) == 0) || (three_tank_reals_finite(s->det_bs, THREE_TANK_NF) == 0)
+        || (three_tank_reals_finite(s->det_bf, THREE_TANK_NF) == 0) || (three_tank_reals_finite(s->det_gp, THREE_TANK_NF) == 0)
+        || (three_tank_reals_finite(s->det_gm, THREE_TANK_NF) == 0) || (three_tank_reals_finite(s->det_ref, THREE_TANK_NF) == 0)
+        || (three_tank_reals_finite(s->det_held, THREE_TANK_NF) == 0) || (three_tank_reals_finite(s->corr_prev, THREE_TANK_NF) == 0)) {
+        ok = 0;
+    }
+    return ok;
+}
+
+/* The output of a corrupted state (STATE_INVALID, latched until a valid _reset()): u_safe; no estimate
+ * of it reaches the caller (f-hat, x-hat, u_i and J are 0). The state is left as found. */
+static void three_tank_invalid(three_tank_state_t *s, three_tank_out_t *out)
+{
+    uint32_t i;
+    uint32_t l;
+
+    s->state_invalid = 1;
+    for (l = 0u; l < THREE_TANK_NU; ++l) {
+        out->u[l] = THREE_TANK_U_SAFE[l];
+    }
+    for (i = 0u; i < THREE_TANK_NF; ++i) {
+        out->f_hat[i] = THREE_TANK_ZERO;
+    }
+    for (i = 0u; i < THREE_TANK_NX; ++i) {
+        out->xhat[i] = THREE_TANK_ZERO;
+    }
+    for (i = 0u; i < THREE_TANK_NM; ++i) {
+        for (l = 0u; l < THREE_TANK_NU; ++l) {
+            out->u_i[i][l] = THREE_TANK_ZERO;
+        }
+        out->J[i] = THREE_TANK_ZERO;
+    }
+    out->active = ((s->active_prev >= 0) && (s->active_prev < (int32_t)THREE_TANK_NM)) ? s->active_prev : 0;
+    out->status = THREE_TANK_STATUS_STATE_INVALID;
+    out->detected = s->detected_prev;
+    out->reserved = 0;
+}
+
 /* ---------------------------------------------------------------- API */
 
-/* State for k = 0 (see three_tank.h). */
-void three_tank_init(three_tank_state_t *s)
+/* State for k = 0 (see three_tank.h); shared by _init() and _reset(). */
+static void three_tank_start(three_tank_state_t *s)
 {
     uint32_t i;
     uint32_t j;
@@ -420,6 +535,20 @@ void three_tank_init(three_tank_state_t *s)
     s->active_prev = 0;
     s->since_switch = 5u;  /* the dwell time: free to switch at k = 0 */
     s->compensation = THREE_TANK_COMPENSATION_GATED;
+    for (j = 0u; j < THREE_TANK_NF; ++j) {
+        s->f_hat_prev[j] = THREE_TANK_ZERO;
+    }
+    for (j = 0u; j < THREE_TANK_NT; ++j) {
+        s->ref_valid[j] = THREE_TANK_ZERO;
+    }
+    s->hold_count = 0u;
+    s->sensor_lost = 0;
+    s->state_invalid = 0;
+    s->recover = 0u;
+    s->detected_prev = 0u;
+    for (j = 0u; j < THREE_TANK_NF; ++j) {
+        s->corr_prev[j] = THREE_TANK_ZERO;
+    }
     s->started = 0;
     s->changes = THREE_TANK_ZERO;
     for (j = 0u; j < THREE_TANK_NT; ++j) {
@@ -437,7 +566,120 @@ void three_tank_init(three_tank_state_t *s)
         s->det_count[j] = 0u;
         s->det_engaged[j] = 0;
     }
-    s->reserved = 0;
+}
+
+/* State for k = 0 (see three_tank.h). */
+void three_tank_init(three_tank_state_t *s)
+{
+    three_tank_start(s);
+}
+
+/* Bumpless re-initialisation at y_meas and u_applied (see three_tank.h); mmdesign.reference_mimo.reset_state_mimo
+ * is its twin. */
+void three_tank_reset(three_tank_state_t *s, const three_tank_real_t y_meas[THREE_TANK_NY], const three_tank_real_t u_applied[THREE_TANK_NU])
+{
+    three_tank_real_t u0[2];
+    three_tank_real_t v[3];
+    three_tank_real_t w[12];
+    three_tank_real_t c[3][3];
+    three_tank_real_t cw[3][3];
+    three_tank_real_t u_i[3][2];
+    three_tank_real_t x[12];
+    three_tank_real_t best;
+    const int32_t compensation = s->compensation;
+    int32_t valid = 1;
+    int32_t a = 0;
+    uint32_t i;
+    uint32_t j;
+    uint32_t l;
+
+    for (j = 0u; j < THREE_TANK_NY; ++j) {
+        if (!(fabs(y_meas[j]) <= THREE_TANK_INPUT_LIMIT)) {
+            valid = 0;
+        }
+    }
+    for (l = 0u; l < THREE_TANK_NU; ++l) {
+        if (!(fabs(u_applied[l]) <= THREE_TANK_REAL_MAX)) {
+            valid = 0;
+        }
+        u0[l] = fmin(fmax(u_applied[l], THREE_TANK_U_MIN[l]), THREE_TANK_U_MAX[l]);  /* NaN: u_min */
+    }
+    three_tank_start(s);
+    s->compensation = compensation;
+    /* every partial model at its equilibrium x_i = (I - A_i)^-1 (B_i u + a_i) */
+    x[0] = (THREE_TANK_XEQ0[0][0] * u0[0]) + (THREE_TANK_XEQ0[0][1] * u0[1]) + THREE_TANK_XOFF0[0];
+    x[1] = (THREE_TANK_XEQ0[1][0] * u0[0]) + (THREE_TANK_XEQ0[1][1] * u0[1]) + THREE_TANK_XOFF0[1];
+    x[2] = (THREE_TANK_XEQ0[2][0] * u0[0]) + (THREE_TANK_XEQ0[2][1] * u0[1]) + THREE_TANK_XOFF0[2];
+    x[3] = (THREE_TANK_XEQ1[0][0] * u0[0]) + (THREE_TANK_XEQ1[0][1] * u0[1]) + THREE_TANK_XOFF1[0];
+    x[4] = (THREE_TANK_XEQ1[1][0] * u0[0]) + (THREE_TANK_XEQ1[1][1] * u0[1]) + THREE_TANK_XOFF1[1];
+    x[5] = (THREE_TANK_XEQ1[2][0] * u0[0]) + (THREE_TANK_XEQ1[2][1] * u0[1]) + THREE_TANK_XOFF1[2];
+    x[6] = (THREE_TANK_XEQ2[0][0] * u0[0]) + (THREE_TANK_XEQ2[0][1] * u0[1]) + THREE_TANK_XOFF2[0];
+    x[7] = (THREE_TANK_XEQ2[1][0] * u0[0]) + (THREE_TANK_XEQ2[1][1] * u0[1]) + THREE_TANK_XOFF2[1];
+    x[8] = (THREE_TANK_XEQ2[2][0] * u0[0]) + (THREE_TANK_XEQ2[2][1] * u0[1]) + THREE_TANK_XOFF2[2];
+    for (j = 0u; j < THREE_TANK_NF; ++j) {
+        x[9u + j] = THREE_TANK_ZERO;
+    }
+    three_tank_activations(u0, s->mu_prev);
+    three_tank_blocks(x, u0, w, c, cw);  /* c[i] = C_i x_i + c0_i */
+    /* f-hat = F^+ (y - sum_i mu_i(u) c_i); z = x-hat + E-bar (y - sum_i mu_i(u) c0_i) */
+    v[0] = y_meas[0] - ((s->mu_prev[0] * c[0][0]) + (s->mu_prev[1] * c[1][0]) + (s->mu_prev[2] * c[2][0]));
+    v[1] = y_meas[1] - ((s->mu_prev[0] * c[0][1]) + (s->mu_prev[1] * c[1][1]) + (s->mu_prev[2] * c[2][1]));
+    v[2] = y_meas[2] - ((s->mu_prev[0] * c[0][2]) + (s->mu_prev[1] * c[1][2]) + (s->mu_prev[2] * c[2][2]));
+    x[9] = (THREE_TANK_FPINV[0][0] * v[0]);
+    x[10] = (THREE_TANK_FPINV[1][1] * v[1]);
+    x[11] = (THREE_TANK_FPINV[2][2] * v[2]);
+    v[0] = y_meas[0];
+    v[1] = y_meas[1];
+    v[2] = y_meas[2];
+    s->z[0] = x[0] + ((THREE_TANK_EBAR[0][0] * v[0]) + (THREE_TANK_EBAR[0][1] * v[1]) + (THREE_TANK_EBAR[0][2] * v[2]));
+    s->z[1] = x[1] + ((THREE_TANK_EBAR[1][0] * v[0]) + (THREE_TANK_EBAR[1][1] * v[1]) + (THREE_TANK_EBAR[1][2] * v[2]));
+    s->z[2] = x[2] + ((THREE_TANK_EBAR[2][0] * v[0]) + (THREE_TANK_EBAR[2][1] * v[1]) + (THREE_TANK_EBAR[2][2] * v[2]));
+    s->z[3] = x[3] + ((THREE_TANK_EBAR[3][0] * v[0]) + (THREE_TANK_EBAR[3][1] * v[1]) + (THREE_TANK_EBAR[3][2] * v[2]));
+    s->z[4] = x[4] + ((THREE_TANK_EBAR[4][0] * v[0]) + (THREE_TANK_EBAR[4][1] * v[1]) + (THREE_TANK_EBAR[4][2] * v[2]));
+    s->z[5] = x[5] + ((THREE_TANK_EBAR[5][0] * v[0]) + (THREE_TANK_EBAR[5][1] * v[1]) + (THREE_TANK_EBAR[5][2] * v[2]));
+    s->z[6] = x[6] + ((THREE_TANK_EBAR[6][0] * v[0]) + (THREE_TANK_EBAR[6][1] * v[1]));
+    s->z[7] = x[7] + ((THREE_TANK_EBAR[7][1] * v[1]));
+    s->z[8] = x[8] + ((THREE_TANK_EBAR[8][0] * v[0]) + (THREE_TANK_EBAR[8][1] * v[1]) + (THREE_TANK_EBAR[8][2] * v[2]));
+    s->z[9] = x[9] + ((THREE_TANK_EBAR[9][0] * v[0]) + (THREE_TANK_EBAR[9][1] * v[1]) + (THREE_TANK_EBAR[9][2] * v[2]));
+    s->z[10] = x[10] + ((THREE_TANK_EBAR[10][0] * v[0]) + (THREE_TANK_EBAR[10][1] * v[1]) + (THREE_TANK_EBAR[10][2] * v[2]));
+    s->z[11] = x[11] + ((THREE_TANK_EBAR[11][0] * v[0]) + (THREE_TANK_EBAR[11][1] * v[1]) + (THREE_TANK_EBAR[11][2] * v[2]));
+    /* the controller of the largest activation; the integrators so that every law gives u */
+    best = s->mu_prev[0];
+    for (i = 1u; i < THREE_TANK_NM; ++i) {
+        if (s->mu_prev[i] > best) {
+            best = s->mu_prev[i];
+            a = (int32_t)i;
+        }
+    }
+    three_tank_laws(x, s->e_i, u_i);  /* e_i = 0 after _start(): u_i = u0_i + K_xi x0_i - K_xi x_i */
+    s->e_i[0][0] = (THREE_TANK_KEP[0][0][0] * (u_i[0][0] - u0[0])) + (THREE_TANK_KEP[0][0][1] * (u_i[0][1] - u0[1]));
+    s->e_i[0][1] = (THREE_TANK_KEP[0][1][0] * (u_i[0][0] - u0[0])) + (THREE_TANK_KEP[0][1][1] * (u_i[0][1] - u0[1]));
+    s->e_i[1][0] = (THREE_TANK_KEP[1][0][0] * (u_i[1][0] - u0[0])) + (THREE_TANK_KEP[1][0][1] * (u_i[1][1] - u0[1]));
+    s->e_i[1][1] = (THREE_TANK_KEP[1][1][0] * (u_i[1][0] - u0[0])) + (THREE_TANK_KEP[1][1][1] * (u_i[1][1] - u0[1]));
+    s->e_i[2][0] = (THREE_TANK_KEP[2][0][0] * (u_i[2][0] - u0[0])) + (THREE_TANK_KEP[2][0][1] * (u_i[2][1] - u0[1]));
+    s->e_i[2][1] = (THREE_TANK_KEP[2][1][0] * (u_i[2][0] - u0[0])) + (THREE_TANK_KEP[2][1][1] * (u_i[2][1] - u0[1]));
+    for (i = 0u; i < THREE_TANK_NM; ++i) {
+        s->J[i] = THREE_TANK_ONE - s->mu_prev[i];
+    }
+    for (l = 0u; l < THREE_TANK_NU; ++l) {
+        s->u_prev[l] = u0[l];
+    }
+    for (j = 0u; j < THREE_TANK_NF; ++j) {
+        s->f_hat_prev[j] = x[9u + j];
+        s->det_b[j] = x[9u + j];
+        s->det_bs[j] = x[9u + j];
+        s->det_bf[j] = x[9u + j];
+    }
+    /* the previous and the last valid reference: unknown, taken as y */
+    s->ref_valid[0] = y_meas[0];
+    s->ref_prev[0] = y_meas[0];
+    s->ref_valid[1] = y_meas[1];
+    s->ref_prev[1] = y_meas[1];
+    s->started = 1;
+    s->active_prev = a;
+    if (valid == 0) {
+        s->state_invalid = 1;
+    }
 }
 
 /* Compensation mode from the next sample on (see three_tank.h): 0, or -1 and the mode unchanged for
@@ -456,11 +698,14 @@ int32_t three_tank_set_compensation(three_tank_state_t *s, int32_t mode)
     return result;
 }
 
-/* One sample k (see three_tank.h): blocks 1-8 of mmdesign.reference_mimo.controller_step_mimo. */
-void three_tank_step(three_tank_state_t *s, const three_tank_real_t y_meas[THREE_TANK_NY], const three_tank_real_t y_ref[THREE_TANK_NY],
-                     three_tank_out_t *out)
+/* One sample k, automatic (manual = 0: second = y_ref[NY], the references) or manual (manual = 1:
+ * second = u_applied[NU]): blocks 0-8 of mmdesign.reference_mimo._sample. */
+static void three_tank_sample(three_tank_state_t *s, const three_tank_real_t y_meas[THREE_TANK_NY], const three_tank_real_t *second,
+                              int32_t manual, three_tank_out_t *out)
 {
     three_tank_real_t *const xhat = out->xhat;  /* x-hat(k) is computed in place in the output */
+    three_tank_real_t y[3];
+    three_tank_real_t u_man[2];
     three_tank_real_t v[3];
     three_tank_real_t w[12];
     three_tank_real_t c[3][3];
@@ -483,36 +728,119 @@ void three_tank_step(three_tank_state_t *s, const three_tank_real_t y_meas[THREE
     int32_t saturated;
     int32_t candidate;
     int32_t active;
+    int32_t y_ok;
+    int32_t second_ok;
     uint32_t detected = 0u;
     uint32_t i;
     uint32_t j;
     uint32_t l;
 
-    /* 1. x-hat(k) = z(k) - E-bar (y(k) - c(k)), eq. (14), c(k) = sum_i mu_i(u(k-1)) c0_i */
-    v[0] = y_meas[0];
-    v[1] = y_meas[1];
-    v[2] = y_meas[2];
-    xhat[0] = s->z[0] - ((THREE_TANK_EBAR[0][0] * v[0]) + (THREE_TANK_EBAR[0][1] * v[1]) + (THREE_TANK_EBAR[0][2] * v[2]));
-    xhat[1] = s->z[1] - ((THREE_TANK_EBAR[1][0] * v[0]) + (THREE_TANK_EBAR[1][1] * v[1]) + (THREE_TANK_EBAR[1][2] * v[2]));
-    xhat[2] = s->z[2] - ((THREE_TANK_EBAR[2][0] * v[0]) + (THREE_TANK_EBAR[2][1] * v[1]) + (THREE_TANK_EBAR[2][2] * v[2]));
-    xhat[3] = s->z[3] - ((THREE_TANK_EBAR[3][0] * v[0]) + (THREE_TANK_EBAR[3][1] * v[1]) + (THREE_TANK_EBAR[3][2] * v[2]));
-    xhat[4] = s->z[4] - ((THREE_TANK_EBAR[4][0] * v[0]) + (THREE_TANK_EBAR[4][1] * v[1]) + (THREE_TANK_EBAR[4][2] * v[2]));
-    xhat[5] = s->z[5] - ((THREE_TANK_EBAR[5][0] * v[0]) + (THREE_TANK_EBAR[5][1] * v[1]) + (THREE_TANK_EBAR[5][2] * v[2]));
-    xhat[6] = s->z[6] - ((THREE_TANK_EBAR[6][0] * v[0]) + (THREE_TANK_EBAR[6][1] * v[1]));
-    xhat[7] = s->z[7] - ((THREE_TANK_EBAR[7][1] * v[1]));
-    xhat[8] = s->z[8] - ((THREE_TANK_EBAR[8][0] * v[0]) + (THREE_TANK_EBAR[8][1] * v[1]) + (THREE_TANK_EBAR[8][2] * v[2]));
-    xhat[9] = s->z[9] - ((THREE_TANK_EBAR[9][0] * v[0]) + (THREE_TANK_EBAR[9][1] * v[1]) + (THREE_TANK_EBAR[9][2] * v[2]));
-    xhat[10] = s->z[10] - ((THREE_TANK_EBAR[10][0] * v[0]) + (THREE_TANK_EBAR[10][1] * v[1]) + (THREE_TANK_EBAR[10][2] * v[2]));
-    xhat[11] = s->z[11] - ((THREE_TANK_EBAR[11][0] * v[0]) + (THREE_TANK_EBAR[11][1] * v[1]) + (THREE_TANK_EBAR[11][2] * v[2]));
+    /* 0. Guard (docs/method.md, "The MIMO C"). A state that is not finite (corrupted memory), now or
+     * since the last _reset(): u_safe and STATE_INVALID, latched (and at the end of the sample, if this
+     * sample's arithmetic overflowed). */
+    if ((s->state_invalid != 0) || (three_tank_state_finite(s) == 0)) {
+        three_tank_invalid(s, out);
+        return;
+    }
+    /* A y(k) with an entry NaN, infinite or beyond the input limit is a lost sample: the observer's
+     * prediction stands in for all of y(k), there is no innovation, the detectors wait. After
+     * MAX_HOLD lost samples in a row, u = u_safe and SENSOR_LOST latch until _reset(). An invalid
+     * tracked reference entry is its last valid one; in manual mode the integrators and the
+     * detectors see the last valid references, and a u_applied entry that is not finite is u_l(k-1). */
+    y_ok = 1;
+    for (j = 0u; j < THREE_TANK_NY; ++j) {
+        if (!(fabs(y_meas[j]) <= THREE_TANK_INPUT_LIMIT)) {
+            y_ok = 0;
+        }
+    }
+    second_ok = 1;
+    if (manual != 0) {
+        for (l = 0u; l < THREE_TANK_NU; ++l) {
+            if (fabs(second[l]) <= THREE_TANK_REAL_MAX) {
+                u_man[l] = fmin(fmax(second[l], THREE_TANK_U_MIN[l]), THREE_TANK_U_MAX[l]);  /* the declared input range */
+            } else {
+                u_man[l] = s->u_prev[l];
+                second_ok = 0;
+            }
+        }
+    } else {
+        for (l = 0u; l < THREE_TANK_NU; ++l) {
+            u_man[l] = s->u_prev[l];  /* not read in automatic operation */
+        }
+        if (fabs(second[0]) <= THREE_TANK_INPUT_LIMIT) {  /* tracked output 0 */
+            s->ref_valid[0] = second[0];
+        } else {
+            second_ok = 0;
+        }
+        if (fabs(second[1]) <= THREE_TANK_INPUT_LIMIT) {  /* tracked output 1 */
+            s->ref_valid[1] = second[1];
+        } else {
+            second_ok = 0;
+        }
+    }
+    for (j = 0u; j < THREE_TANK_NT; ++j) {
+        yc[j] = s->ref_valid[j];
+    }
+    if (y_ok != 0) {
+        s->hold_count = 0u;
+    } else {
+        if (s->hold_count < THREE_TANK_MAX_HOLD) {
+            s->hold_count = s->hold_count + 1u;
+        }
+        if (s->hold_count >= THREE_TANK_MAX_HOLD) {
+            s->sensor_lost = 1;
+        }
+    }
+
+    /* 1. x-hat(k) = z(k) - E-bar (y(k) - c(k)), eq. (14), c(k) = sum_i mu_i(u(k-1)) c0_i; a lost sample:
+     * x-hat(k) = [z_x(k); f-hat(k-1)] and y(k) its prediction F f-hat + sum_i mu_i(u(k-1)) c_i */
+    if (y_ok != 0) {
+        y[0] = y_meas[0];
+        v[0] = y_meas[0];
+        y[1] = y_meas[1];
+        v[1] = y_meas[1];
+        y[2] = y_meas[2];
+        v[2] = y_meas[2];
+        xhat[0] = s->z[0] - ((THREE_TANK_EBAR[0][0] * v[0]) + (THREE_TANK_EBAR[0][1] * v[1]) + (THREE_TANK_EBAR[0][2] * v[2]));
+        xhat[1] = s->z[1] - ((THREE_TANK_EBAR[1][0] * v[0]) + (THREE_TANK_EBAR[1][1] * v[1]) + (THREE_TANK_EBAR[1][2] * v[2]));
+        xhat[2] = s->z[2] - ((THREE_TANK_EBAR[2][0] * v[0]) + (THREE_TANK_EBAR[2][1] * v[1]) + (THREE_TANK_EBAR[2][2] * v[2]));
+        xhat[3] = s->z[3] - ((THREE_TANK_EBAR[3][0] * v[0]) + (THREE_TANK_EBAR[3][1] * v[1]) + (THREE_TANK_EBAR[3][2] * v[2]));
+        xhat[4] = s->z[4] - ((THREE_TANK_EBAR[4][0] * v[0]) + (THREE_TANK_EBAR[4][1] * v[1]) + (THREE_TANK_EBAR[4][2] * v[2]));
+        xhat[5] = s->z[5] - ((THREE_TANK_EBAR[5][0] * v[0]) + (THREE_TANK_EBAR[5][1] * v[1]) + (THREE_TANK_EBAR[5][2] * v[2]));
+        xhat[6] = s->z[6] - ((THREE_TANK_EBAR[6][0] * v[0]) + (THREE_TANK_EBAR[6][1] * v[1]));
+        xhat[7] = s->z[7] - ((THREE_TANK_EBAR[7][1] * v[1]));
+        xhat[8] = s->z[8] - ((THREE_TANK_EBAR[8][0] * v[0]) + (THREE_TANK_EBAR[8][1] * v[1]) + (THREE_TANK_EBAR[8][2] * v[2]));
+        xhat[9] = s->z[9] - ((THREE_TANK_EBAR[9][0] * v[0]) + (THREE_TANK_EBAR[9][1] * v[1]) + (THREE_TANK_EBAR[9][2] * v[2]));
+        xhat[10] = s->z[10] - ((THREE_TANK_EBAR[10][0] * v[0]) + (THREE_TANK_EBAR[10][1] * v[1]) + (THREE_TANK_EBAR[10][2] * v[2]));
+        xhat[11] = s->z[11] - ((THREE_TANK_EBAR[11][0] * v[0]) + (THREE_TANK_EBAR[11][1] * v[1]) + (THREE_TANK_EBAR[11][2] * v[2]));
+    } else {
+        for (i = 0u; i < THREE_TANK_N; ++i) {
+            xhat[i] = s->z[i];
+        }
+        for (j = 0u; j < THREE_TANK_NF; ++j) {
+            xhat[9u + j] = s->f_hat_prev[j];
+        }
+        three_tank_blocks(xhat, s->u_prev, w, c, cw);  /* c[i] = C_i x-hat_i(k) + c0_i */
+        y[0] = ((THREE_TANK_F[0][0] * xhat[9])) + ((s->mu_prev[0] * c[0][0]) + (s->mu_prev[1] * c[1][0]) + (s->mu_prev[2] * c[2][0]));
+        y[1] = ((THREE_TANK_F[1][1] * xhat[10])) + ((s->mu_prev[0] * c[0][1]) + (s->mu_prev[1] * c[1][1]) + (s->mu_prev[2] * c[2][1]));
+        y[2] = ((THREE_TANK_F[2][2] * xhat[11])) + ((s->mu_prev[0] * c[0][2]) + (s->mu_prev[1] * c[1][2]) + (s->mu_prev[2] * c[2][2]));
+    }
     for (j = 0u; j < THREE_TANK_NF; ++j) {
         out->f_hat[j] = xhat[9u + j];
         corr[j] = THREE_TANK_ZERO;
     }
 
     /* 2. Detectors (gated mode) and the regulated output, eqs. (47)-(49): y~ = y - F f-hat (always),
-     * y (off), y - F c with c_j = f-hat_j - b_s,j while fault j is detected (gated). */
-    yc[0] = y_ref[0];  /* tracked output 0 */
-    yc[1] = y_ref[1];  /* tracked output 1 */
+     * y (off), y - F c with c_j = f-hat_j - b_s,j while fault j is detected (gated). A lost sample:
+     * the detectors and the count of reference changes wait, the correction and the mask are kept. */
+    if (y_ok == 0) {
+        if (s->compensation == THREE_TANK_COMPENSATION_GATED) {
+            for (j = 0u; j < THREE_TANK_NF; ++j) {
+                corr[j] = s->corr_prev[j];
+            }
+            detected = s->detected_prev;
+        }
+    } else {
     if (s->started != 0) {
         moved = THREE_TANK_ZERO;  /* max_j |y_c,j(k) - y_c,j(k-1)| */
         for (j = 0u; j < THREE_TANK_NT; ++j) {
@@ -534,19 +862,29 @@ void three_tank_step(three_tank_state_t *s, const three_tank_real_t y_meas[THREE
             }
         }
     }
-    y_tilde[0] = y_meas[0];
-    y_tilde[1] = y_meas[1];
-    y_tilde[2] = y_meas[2];
+    }
+    y_tilde[0] = y[0];
+    y_tilde[1] = y[1];
+    y_tilde[2] = y[2];
     if (s->compensation == THREE_TANK_COMPENSATION_ALWAYS) {
-        y_tilde[0] = y_meas[0] - ((THREE_TANK_F[0][0] * out->f_hat[0]));
-        y_tilde[1] = y_meas[1] - ((THREE_TANK_F[1][1] * out->f_hat[1]));
-        y_tilde[2] = y_meas[2] - ((THREE_TANK_F[2][2] * out->f_hat[2]));
+        y_tilde[0] = y[0] - ((THREE_TANK_F[0][0] * out->f_hat[0]));
+        y_tilde[1] = y[1] - ((THREE_TANK_F[1][1] * out->f_hat[1]));
+        y_tilde[2] = y[2] - ((THREE_TANK_F[2][2] * out->f_hat[2]));
+        for (j = 0u; j < THREE_TANK_NF; ++j) {
+            s->corr_prev[j] = out->f_hat[j];
+        }
     } else if (s->compensation == THREE_TANK_COMPENSATION_GATED) {
-        y_tilde[0] = y_meas[0] - ((THREE_TANK_F[0][0] * corr[0]));
-        y_tilde[1] = y_meas[1] - ((THREE_TANK_F[1][1] * corr[1]));
-        y_tilde[2] = y_meas[2] - ((THREE_TANK_F[2][2] * corr[2]));
+        y_tilde[0] = y[0] - ((THREE_TANK_F[0][0] * corr[0]));
+        y_tilde[1] = y[1] - ((THREE_TANK_F[1][1] * corr[1]));
+        y_tilde[2] = y[2] - ((THREE_TANK_F[2][2] * corr[2]));
+        for (j = 0u; j < THREE_TANK_NF; ++j) {
+            s->corr_prev[j] = corr[j];
+        }
     } else {
         /* off: y~ = y */
+        for (j = 0u; j < THREE_TANK_NF; ++j) {
+            s->corr_prev[j] = THREE_TANK_ZERO;
+        }
     }
 
     /* 3. Integral errors e_i(k) = e_i(k-1) + T (y_c(k) - y~_t(k)) on the tracked outputs, eq. (4). */
@@ -590,14 +928,16 @@ void three_tank_step(three_tank_state_t *s, const three_tank_real_t y_meas[THREE
         }
     }
     /* Anti-windup by conditional integration: skip the increment (of all p_t integrators) when the
-     * applied law without it is beyond a limit on some input and the increment pushes it further. */
+     * applied law without it is beyond a limit on some input and the increment pushes it further.
+     * (Manual mode: u(k) = u_applied, below.) */
     windup = 0;
     for (l = 0u; l < THREE_TANK_NU; ++l) {
         u_held[l] = u_sel[l];
         for (j = 0u; j < THREE_TANK_NT; ++j) {
             u_held[l] = u_held[l] + (ke_sel[l][j] * delta_e[j]);
         }
-        if (((u_held[l] > THREE_TANK_U_MAX[l]) && (u_sel[l] > u_held[l])) || ((u_held[l] < THREE_TANK_U_MIN[l]) && (u_sel[l] < u_held[l]))) {
+        if ((manual == 0) && (((u_held[l] > THREE_TANK_U_MAX[l]) && (u_sel[l] > u_held[l]))
+                              || ((u_held[l] < THREE_TANK_U_MIN[l]) && (u_sel[l] < u_held[l])))) {
             windup = 1;
         }
     }
@@ -618,30 +958,52 @@ void three_tank_step(three_tank_state_t *s, const three_tank_real_t y_meas[THREE
             u_unsat[l] = u_held[l];
         }
     } else {
-        for (i = 0u; i < THREE_TANK_NM; ++i) {
-            for (j = 0u; j < THREE_TANK_NT; ++j) {
-                s->e_i[i][j] = e_new[i][j];
+        if ((s->sensor_lost == 0) && (manual == 0)) {  /* a lost sensor holds the integrators until _reset() */
+            for (i = 0u; i < THREE_TANK_NM; ++i) {
+                for (j = 0u; j < THREE_TANK_NT; ++j) {
+                    s->e_i[i][j] = e_new[i][j];
+                }
             }
         }
         for (l = 0u; l < THREE_TANK_NU; ++l) {
             u_unsat[l] = u_sel[l];
         }
     }
-    /* u(k) = sat(u_active(k)), input by input, eq. (52) */
+    /* u(k) = sat(u_active(k)), input by input, eq. (52); u_safe for a lost sensor; u_applied in manual mode */
     saturated = 0;
     for (l = 0u; l < THREE_TANK_NU; ++l) {
-        u[l] = fmin(fmax(u_unsat[l], THREE_TANK_U_MIN[l]), THREE_TANK_U_MAX[l]);
-        if ((u_unsat[l] > THREE_TANK_U_MAX[l]) || (u_unsat[l] < THREE_TANK_U_MIN[l])) {
+        if (manual != 0) {
+            u[l] = u_man[l];
+        } else if (s->sensor_lost != 0) {
+            u[l] = THREE_TANK_U_SAFE[l];
+        } else {
+            u[l] = fmin(fmax(u_unsat[l], THREE_TANK_U_MIN[l]), THREE_TANK_U_MAX[l]);
+        }
+        if ((manual == 0) && ((u_unsat[l] > THREE_TANK_U_MAX[l]) || (u_unsat[l] < THREE_TANK_U_MIN[l]))) {
             saturated = 1;
         }
     }
-    /* Bumpless transfer: every integrator back-calculated, e_i(k) = e_i + K_ei^+ (u_i(k) - u(k)) */
-    s->e_i[0][0] = s->e_i[0][0] + ((THREE_TANK_KEP[0][0][0] * (u_law[0][0] - u[0])) + (THREE_TANK_KEP[0][0][1] * (u_law[0][1] - u[1])));
-    s->e_i[0][1] = s->e_i[0][1] + ((THREE_TANK_KEP[0][1][0] * (u_law[0][0] - u[0])) + (THREE_TANK_KEP[0][1][1] * (u_law[0][1] - u[1])));
-    s->e_i[1][0] = s->e_i[1][0] + ((THREE_TANK_KEP[1][0][0] * (u_law[1][0] - u[0])) + (THREE_TANK_KEP[1][0][1] * (u_law[1][1] - u[1])));
-    s->e_i[1][1] = s->e_i[1][1] + ((THREE_TANK_KEP[1][1][0] * (u_law[1][0] - u[0])) + (THREE_TANK_KEP[1][1][1] * (u_law[1][1] - u[1])));
-    s->e_i[2][0] = s->e_i[2][0] + ((THREE_TANK_KEP[2][0][0] * (u_law[2][0] - u[0])) + (THREE_TANK_KEP[2][0][1] * (u_law[2][1] - u[1])));
-    s->e_i[2][1] = s->e_i[2][1] + ((THREE_TANK_KEP[2][1][0] * (u_law[2][0] - u[0])) + (THREE_TANK_KEP[2][1][1] * (u_law[2][1] - u[1])));
+    if (manual != 0) {
+        /* Manual mode: every integrator back-calculated so that its law gives u_applied one sample ahead
+         * at the last valid reference, e_i = e_i(k) + K_ei^+ (u_i(k) - u) - T (y_c - y~_t(k)): the first
+         * automatic sample gives u_applied (bumpless return to automatic). */
+        s->e_i[0][0] = (e_new[0][0] + ((THREE_TANK_KEP[0][0][0] * (out->u_i[0][0] - u[0])) + (THREE_TANK_KEP[0][0][1] * (out->u_i[0][1] - u[1])))) - delta_e[0];
+        s->e_i[0][1] = (e_new[0][1] + ((THREE_TANK_KEP[0][1][0] * (out->u_i[0][0] - u[0])) + (THREE_TANK_KEP[0][1][1] * (out->u_i[0][1] - u[1])))) - delta_e[1];
+        s->e_i[1][0] = (e_new[1][0] + ((THREE_TANK_KEP[1][0][0] * (out->u_i[1][0] - u[0])) + (THREE_TANK_KEP[1][0][1] * (out->u_i[1][1] - u[1])))) - delta_e[0];
+        s->e_i[1][1] = (e_new[1][1] + ((THREE_TANK_KEP[1][1][0] * (out->u_i[1][0] - u[0])) + (THREE_TANK_KEP[1][1][1] * (out->u_i[1][1] - u[1])))) - delta_e[1];
+        s->e_i[2][0] = (e_new[2][0] + ((THREE_TANK_KEP[2][0][0] * (out->u_i[2][0] - u[0])) + (THREE_TANK_KEP[2][0][1] * (out->u_i[2][1] - u[1])))) - delta_e[0];
+        s->e_i[2][1] = (e_new[2][1] + ((THREE_TANK_KEP[2][1][0] * (out->u_i[2][0] - u[0])) + (THREE_TANK_KEP[2][1][1] * (out->u_i[2][1] - u[1])))) - delta_e[1];
+    } else if (s->sensor_lost == 0) {
+        /* Bumpless transfer: every integrator back-calculated, e_i(k) = e_i + K_ei^+ (u_i(k) - u(k)) */
+        s->e_i[0][0] = s->e_i[0][0] + ((THREE_TANK_KEP[0][0][0] * (u_law[0][0] - u[0])) + (THREE_TANK_KEP[0][0][1] * (u_law[0][1] - u[1])));
+        s->e_i[0][1] = s->e_i[0][1] + ((THREE_TANK_KEP[0][1][0] * (u_law[0][0] - u[0])) + (THREE_TANK_KEP[0][1][1] * (u_law[0][1] - u[1])));
+        s->e_i[1][0] = s->e_i[1][0] + ((THREE_TANK_KEP[1][0][0] * (u_law[1][0] - u[0])) + (THREE_TANK_KEP[1][0][1] * (u_law[1][1] - u[1])));
+        s->e_i[1][1] = s->e_i[1][1] + ((THREE_TANK_KEP[1][1][0] * (u_law[1][0] - u[0])) + (THREE_TANK_KEP[1][1][1] * (u_law[1][1] - u[1])));
+        s->e_i[2][0] = s->e_i[2][0] + ((THREE_TANK_KEP[2][0][0] * (u_law[2][0] - u[0])) + (THREE_TANK_KEP[2][0][1] * (u_law[2][1] - u[1])));
+        s->e_i[2][1] = s->e_i[2][1] + ((THREE_TANK_KEP[2][1][0] * (u_law[2][0] - u[0])) + (THREE_TANK_KEP[2][1][1] * (u_law[2][1] - u[1])));
+    } else {
+        /* a lost sensor: the integrators are held */
+    }
 
     /* 6. Per-model signals of sample k: mu(u(k)), eq. (3); c[i] = C_i x-hat_i(k) + c0_i,
      * w = A-bar x-hat(k) + B-bar u(k) + a and cw[i] = C_i w_i. */
@@ -656,9 +1018,9 @@ void three_tank_step(three_tank_state_t *s, const three_tank_real_t y_meas[THREE
     /* 8. Observer update, eq. (25) factored: z(k+1) = w + E-bar C-bar(k+1) w + K-bar (y(k) - y-hat(k)),
      * y-hat(k) = F f-hat(k) + sum_i mu_i(u(k-1)) c_i, C-bar(k+1) w = F w_f + sum_i mu_i(u(k)) cw_i.
      * v is first the innovation y(k) - y-hat(k), then C-bar(k+1) w. Zero entries of E-bar and K-bar are skipped. */
-    v[0] = y_meas[0] - (((THREE_TANK_F[0][0] * xhat[9])) + ((s->mu_prev[0] * c[0][0]) + (s->mu_prev[1] * c[1][0]) + (s->mu_prev[2] * c[2][0])));
-    v[1] = y_meas[1] - (((THREE_TANK_F[1][1] * xhat[10])) + ((s->mu_prev[0] * c[0][1]) + (s->mu_prev[1] * c[1][1]) + (s->mu_prev[2] * c[2][1])));
-    v[2] = y_meas[2] - (((THREE_TANK_F[2][2] * xhat[11])) + ((s->mu_prev[0] * c[0][2]) + (s->mu_prev[1] * c[1][2]) + (s->mu_prev[2] * c[2][2])));
+    v[0] = y[0] - (((THREE_TANK_F[0][0] * xhat[9])) + ((s->mu_prev[0] * c[0][0]) + (s->mu_prev[1] * c[1][0]) + (s->mu_prev[2] * c[2][0])));
+    v[1] = y[1] - (((THREE_TANK_F[1][1] * xhat[10])) + ((s->mu_prev[0] * c[0][1]) + (s->mu_prev[1] * c[1][1]) + (s->mu_prev[2] * c[2][1])));
+    v[2] = y[2] - (((THREE_TANK_F[2][2] * xhat[11])) + ((s->mu_prev[0] * c[0][2]) + (s->mu_prev[1] * c[1][2]) + (s->mu_prev[2] * c[2][2])));
     s->z[0] = (THREE_TANK_KBAR[0][0] * v[0]) + (THREE_TANK_KBAR[0][1] * v[1]) + (THREE_TANK_KBAR[0][2] * v[2]);
     s->z[1] = (THREE_TANK_KBAR[1][0] * v[0]) + (THREE_TANK_KBAR[1][1] * v[1]) + (THREE_TANK_KBAR[1][2] * v[2]);
     s->z[2] = (THREE_TANK_KBAR[2][0] * v[0]) + (THREE_TANK_KBAR[2][1] * v[1]) + (THREE_TANK_KBAR[2][2] * v[2]);
@@ -695,6 +1057,9 @@ void three_tank_step(three_tank_state_t *s, const three_tank_real_t y_meas[THREE
         out->u[l] = u[l];
     }
     s->active_prev = active;
+    for (j = 0u; j < THREE_TANK_NF; ++j) {
+        s->f_hat_prev[j] = out->f_hat[j];
+    }
 
     out->active = active;
     out->status = 0u;
@@ -705,6 +1070,55 @@ void three_tank_step(three_tank_state_t *s, const three_tank_real_t y_meas[THREE
     if ((windup != 0) || (saturated != 0)) {
         out->status = out->status | THREE_TANK_STATUS_INTEGRATOR_HELD;
     }
+    if (s->sensor_lost != 0) {
+        out->status = out->status | THREE_TANK_STATUS_SENSOR_LOST;
+    }
+    if (y_ok == 0) {
+        s->recover = THREE_TANK_RECOVER;
+    } else if (s->recover > 0u) {
+        s->recover = s->recover - 1u;
+    } else {
+        /* re-converged: the counter stays at 0 */
+    }
+    if ((y_ok == 0) || (s->recover > 0u)) {
+        out->status = out->status | THREE_TANK_STATUS_ESTIMATE_INVALID;
+    }
+    if ((y_ok == 0) || (second_ok == 0)) {
+        out->status = out->status | THREE_TANK_STATUS_INPUT_INVALID;
+    }
     out->detected = detected;
+    s->detected_prev = detected;
     out->reserved = 0;
+    /* 9. Estimates that overflowed in this sample (finite but huge values, e.g. a corrupted z): u_safe
+     * and STATE_INVALID now, not one sample later, and no infinite estimate output. */
+    {
+        int32_t estimates_ok = 1;
+
+        if ((three_tank_reals_finite(xhat, THREE_TANK_NX) == 0) || (three_tank_reals_finite(out->J, THREE_TANK_NM) == 0)) {
+            estimates_ok = 0;
+        }
+        for (i = 0u; i < THREE_TANK_NM; ++i) {
+            if (three_tank_reals_finite(out->u_i[i], THREE_TANK_NU) == 0) {
+                estimates_ok = 0;
+            }
+        }
+        if (estimates_ok == 0) {
+            three_tank_invalid(s, out);
+        }
+    }
+}
+
+/* One sample k of automatic operation (see three_tank.h). */
+void three_tank_step(three_tank_state_t *s, const three_tank_real_t y_meas[THREE_TANK_NY], const three_tank_real_t y_ref[THREE_TANK_NY],
+                     three_tank_out_t *out)
+{
+    three_tank_sample(s, y_meas, y_ref, 0, out);
+}
+
+/* One sample k of manual mode (see three_tank.h): the outputs of the sample are not returned. */
+void three_tank_track(three_tank_state_t *s, const three_tank_real_t y_meas[THREE_TANK_NY], const three_tank_real_t u_applied[THREE_TANK_NU])
+{
+    three_tank_out_t out;
+
+    three_tank_sample(s, y_meas, u_applied, 1, &out);
 }

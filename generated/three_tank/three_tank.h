@@ -18,14 +18,17 @@
  * from y(k) of the same sample and applied at once (zero-order hold); the design assumes the latency
  * from sampling y(k) to applying u(k) is small next to T (a step is 290 arithmetic operations
  * and 3 exponentials).
- * Memory: sizeof(three_tank_state_t) = 480 B, sizeof(three_tank_out_t) = 224 B (double, no padding:
+ * Memory: sizeof(three_tank_state_t) = 560 B, sizeof(three_tank_out_t) = 224 B (double, no padding:
  * the same on the host and on the Cortex-M4F); no .data, no .bss.
- * Cortex-M4F (make firmware, -O2, hard float, this spec): flash 12760 B, stack of three_tank_step()
- * 520 B; 40448 instructions per step on the Cortex-M4 (mean over the PIL runs under
- * QEMU -icount, the longest step 42480).
- * Not in this MIMO library (issue 19; the SISO library has them): the sensor-loss guard (a NaN or
- * infinite y_meas is not detected and propagates into the state: validate readings before the call),
- * three_tank_reset() and manual mode (three_tank_track()).
+ * Cortex-M4F (make firmware, -O2, hard float, this spec): flash 19940 B, stack of three_tank_step()
+ * 832 B; 45306 instructions per step on the Cortex-M4 (mean over the PIL runs under
+ * QEMU -icount, the longest step 47320).
+ * Sensor loss and state integrity (the SISO library's guard, docs/method.md, "The MIMO C"): a y_meas with
+ * any entry NaN, infinite or beyond +-1e+09 is a lost sample (the observer's prediction stands in for all
+ * of y(k), the detectors wait, STATUS_INPUT_INVALID and STATUS_ESTIMATE_INVALID); 50 of them in a row give
+ * u = u_safe and STATUS_SENSOR_LOST until three_tank_reset(); an invalid tracked y_ref entry is its last valid
+ * one; a state that is not finite gives u_safe and STATUS_STATE_INVALID until a valid three_tank_reset().
+ * three_tank_track() is one sample of manual mode; the return to three_tank_step() is bumpless.
  * Units: y_meas, y_ref and f_hat in cm, u in ml/s.
  */
 #ifndef THREE_TANK_H
@@ -50,9 +53,13 @@ extern "C" {
 #define THREE_TANK_COMPENSATION_ALWAYS 1  /* the paper's laws (46)-(49): integrate y_c - (y_meas - F f-hat) */
 #define THREE_TANK_COMPENSATION_GATED 2   /* compensate only while the fault detector reports a fault */
 
-/* Bits of three_tank_out_t.status (the SISO library's values; the others are never set here) */
-#define THREE_TANK_STATUS_SATURATED 2u        /* the active law was clipped to [u_min, u_max] */
-#define THREE_TANK_STATUS_INTEGRATOR_HELD 4u  /* anti-windup held the integrator (bumpless: or back-calculated it to the limit) */
+/* Bits of three_tank_out_t.status (the SISO library's values and meanings) */
+#define THREE_TANK_STATUS_INPUT_INVALID 1u      /* y_meas or y_ref NaN or beyond +-1e+09: y(k) is the observer's prediction, y_c(k) the last valid one */
+#define THREE_TANK_STATUS_SATURATED 2u          /* the active law was clipped to [u_min, u_max] */
+#define THREE_TANK_STATUS_INTEGRATOR_HELD 4u    /* anti-windup held the integrator (bumpless: or back-calculated it to the limit) */
+#define THREE_TANK_STATUS_SENSOR_LOST 8u        /* max_hold invalid samples in a row: u = u_safe until a valid sample and _reset() */
+#define THREE_TANK_STATUS_ESTIMATE_INVALID 16u  /* the observer predicts without y, or has not re-converged since the sensor came back */
+#define THREE_TANK_STATUS_STATE_INVALID 32u     /* the state is not finite (corrupted): u = u_safe until _reset() */
 
 typedef double three_tank_real_t;  /* the precision of the build */
 
@@ -64,6 +71,9 @@ typedef struct {
     three_tank_real_t mu_prev[THREE_TANK_NM];             /* activations mu(u(k-1)), eq. (3), kept from sample k-1 */
     three_tank_real_t S[THREE_TANK_NM];                   /* discounted sums of ||e_pi||^2 up to k-1, eq. (50) (unused by the activation rule) */
     three_tank_real_t J[THREE_TANK_NM];                   /* criteria J_i(k-1) of the activation rule */
+    three_tank_real_t f_hat_prev[THREE_TANK_NF];          /* f-hat(k-1): a lost sample keeps it */
+    three_tank_real_t ref_valid[THREE_TANK_NT];           /* the last valid y_c of the tracked outputs */
+    three_tank_real_t corr_prev[THREE_TANK_NF];           /* the correction c(k-1) of the regulated output: a lost sample keeps it */
     three_tank_real_t ref_prev[THREE_TANK_NT];            /* y_c(k-1) of the tracked outputs, to see reference changes */
     three_tank_real_t changes;                            /* reference changes so far (the detectors' settle restarts at each) */
     three_tank_real_t det_b[THREE_TANK_NF];               /* per fault j: baseline b_j(k-1) of f-hat_j */
@@ -77,11 +87,15 @@ typedef struct {
     int32_t active_prev;                                  /* controller applied at k-1 */
     uint32_t since_switch;                                /* samples it has been applied, saturated at the dwell time */
     int32_t compensation;                                 /* THREE_TANK_COMPENSATION_OFF, _ALWAYS or _GATED */
+    uint32_t hold_count;                                  /* invalid samples of y in a row, saturated at max_hold = 50 */
+    int32_t sensor_lost;                                  /* 1: SENSOR_LOST latched until _reset() */
+    int32_t state_invalid;                                /* 1: STATE_INVALID latched until a valid _reset() */
+    uint32_t recover;                                     /* samples left until the estimate counts as re-converged */
+    uint32_t detected_prev;                               /* out.detected of sample k-1: a lost sample keeps it */
     int32_t started;                                      /* 1 once a sample has run (ref_prev holds y_c(k-1)) */
     uint32_t det_since[THREE_TANK_NF];                    /* samples since a reference change, saturated at the settling time */
     uint32_t det_count[THREE_TANK_NF];                    /* samples back at the baseline while detected */
     int32_t det_engaged[THREE_TANK_NF];                   /* 1 while fault j's detector reports */
-    int32_t reserved;                                     /* always 0: the 4 bytes that round the struct to 8, explicit (-Wpadded) */
 } three_tank_state_t;
 
 /* Outputs of sample k. */
@@ -114,6 +128,21 @@ int32_t three_tank_set_compensation(three_tank_state_t *s, int32_t mode);
  * (50) (supervisor), the detectors of gated compensation. */
 void three_tank_step(three_tank_state_t *s, const three_tank_real_t y_meas[THREE_TANK_NY], const three_tank_real_t y_ref[THREE_TANK_NY],
                      three_tank_out_t *out);
+
+/* Bumpless re-initialisation at the measured y_meas[THREE_TANK_NY] and the applied u_applied[THREE_TANK_NU]
+ * (mmdesign.reference_mimo.reset_state_mimo): every partial model at its equilibrium under u, f-hat =
+ * F^+ (y - y_model), the controller of the largest activation applied, the integrators set so that the
+ * laws give u; criteria, detectors and guard cleared. Each u_l is taken within [u_min_l, u_max_l] (NaN:
+ * u_min_l); a y entry that is not a valid reading or a u entry that is not finite leaves
+ * STATUS_STATE_INVALID. Keeps the compensation mode. */
+void three_tank_reset(three_tank_state_t *s, const three_tank_real_t y_meas[THREE_TANK_NY], const three_tank_real_t u_applied[THREE_TANK_NU]);
+
+/* One sample k of manual mode (mmdesign.reference_mimo.controller_track_mimo): u_applied[THREE_TANK_NU] is the u
+ * applied at sample k (ml/s; each entry within its limits, a NaN or infinite one taken as u_l(k-1)); the
+ * observer, supervisor and detectors run, every integrator is back-calculated so that its law gives
+ * u_applied one sample ahead at the last valid reference. No output: a latched SENSOR_LOST or
+ * STATE_INVALID shows in the status of the next three_tank_step(). */
+void three_tank_track(three_tank_state_t *s, const three_tank_real_t y_meas[THREE_TANK_NY], const three_tank_real_t u_applied[THREE_TANK_NU]);
 
 #ifdef __cplusplus
 }
