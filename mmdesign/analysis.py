@@ -115,14 +115,20 @@ class RunMetrics:
 
 
 def reference_steps(y_ref: np.ndarray) -> list[tuple[int, int, float, float]]:
-    """The steps of y_c: (k_change, k_end, before, after) of every sample where it jumps and
-    then stays constant until ``k_end`` (exclusive). Ramps and the first segment are no steps."""
+    """The moves of y_c that end in a hold: (k_change, k_end, before, after) of every sample k_change
+    after which y_c stays constant until ``k_end`` (exclusive, at least 2 samples). A step is a move of one
+    sample; a ramp (y_c changing on consecutive samples) is one move from the value before it began to the
+    value it holds, so overshoot and settling are in % of the whole move, not of its last increment (a ramp's
+    last increment of 1e-17 made overshoots of 1e17 %). The first segment is no move."""
     out = []
     change = np.flatnonzero(np.diff(y_ref) != 0.0) + 1
     ends = list(change[1:]) + [len(y_ref)]
-    for k, end in zip(change, ends):
+    start = 0
+    for i, (k, end) in enumerate(zip(change, ends)):
+        if i == 0 or change[i - 1] != k - 1:
+            start = int(k)  # the first sample of this move
         if end - k >= 2:
-            out.append((int(k), int(end), float(y_ref[k - 1]), float(y_ref[k])))
+            out.append((int(k), int(end), float(y_ref[start - 1]), float(y_ref[k])))
     return out
 
 

@@ -92,6 +92,28 @@ def test_metrics_of_a_known_step_response():
     assert never.settling is None and never.detection_delay is None
 
 
+def test_a_ramp_into_a_hold_is_one_move_whose_overshoot_is_a_share_of_the_whole_ramp():
+    """Heating along a ramp from 0 to 35 over 100 samples, then a hold: the output passes 35 by 0.5 after the ramp.
+    The overshoot is 0.5 / 35 of the move (1.43 %), not of the ramp's last increment (0.35: 143 %, or 1e17 %
+    when floating-point increments are tiny); a step elsewhere in the run is still its own move."""
+    k = np.arange(400)
+    y_ref = np.clip(np.arange(400) * 0.35, 0.0, 35.0)
+    y_ref[300:] = 20.0  # a step down at k = 300
+    y = y_ref.copy()
+    y[130] = 35.5
+    y[310] = 20.0 - 0.3  # 0.3 / 15 = 2 % beyond the step down
+    zero = np.zeros(400)
+    m = run_metrics(y_ref, y, np.zeros(400, dtype=int), zero, zero, None)
+    assert m.overshoot == pytest.approx(100.0 * 0.3 / 15.0)  # the larger of 1.43 % (ramp) and 2 % (step)
+    y[310] = 20.0
+    assert run_metrics(y_ref, y, np.zeros(400, dtype=int), zero, zero, None).overshoot == pytest.approx(100 * 0.5 / 35)
+    # a ramp whose last increment is a rounding residue (1e-12 K): the old reading took it for a step of 1e-12
+    y_ref2 = np.concatenate([np.zeros(10), np.linspace(0.0, 35.0, 100), np.full(101, 35.0 + 1e-12)])
+    z2 = np.zeros(len(y_ref2))
+    m2 = run_metrics(y_ref2, np.where(np.arange(len(y_ref2)) == 150, 35.7, y_ref2), z2, z2, z2, None)
+    assert m2.overshoot == pytest.approx(2.0, rel=1e-9)  # 0.7 K of a 35 K move
+
+
 def test_equation_numbers_are_read_from_citations():
     assert numbers("eqs. (47)-(49) and eq. (25)") == (47, 48, 49, 25)
     assert numbers("(2)-(3), (17)") == (2, 3, 17)
