@@ -258,3 +258,23 @@ def test_wpadded_catches_a_padded_state(designs, tmp_path):
     _write(tmp_path, files)
     res = _gcc([*STRICT_FLAGS, *LIBRARY_FLAGS, "-c", "reactor.c", "-o", "reactor.o"], tmp_path)
     assert res.returncode != 0 and "padding struct" in res.stderr
+
+
+@pytest.mark.parametrize("criterion", ["fictitious_reference", "prediction", "blend"])
+def test_the_disturbance_test_compiles_under_every_supervisor_rule(tmp_path, criterion):
+    """The detector's disturbance test (detector.disturbance_window) uses the constant ONE, which the C emitted
+    only for the rules that read the activations: a spec with the test and a cost rule did not compile (found
+    by a campaign of the locked-in reactor_plant, `criterion: fictitious_reference`)."""
+    import dataclasses
+
+    from mmdesign.design.artifact import load_design
+    from mmdesign.spec import load_spec
+
+    spec = load_spec(ROOT / "specs" / "reactor_identified.yaml")
+    d = load_design(ROOT / "generated" / "reactor_identified" / "design.json", spec)
+    assert d.detector.disturbance_window > 0
+    sup = dataclasses.replace(spec.supervisor, criterion=criterion, hysteresis=0.0 if criterion == "blend" else 0.05)
+    files = render(dataclasses.replace(d, spec=dataclasses.replace(spec, supervisor=sup)), "double")
+    _write(tmp_path, files)
+    res = _gcc([*STRICT_FLAGS, *LIBRARY_FLAGS, "-c", "reactor_identified.c", "-o", "r.o"], tmp_path)
+    assert res.returncode == 0 and res.stderr == "", res.stderr
