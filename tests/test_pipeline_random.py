@@ -154,8 +154,8 @@ def test_random_mimo_specs_design_simulate_and_verify_or_are_refused_cleanly(tmp
         assert not out.exists()
         return
     assert "verified" in report
-    assert sorted(p.name for p in out.iterdir()) == ["README.md", "design.json", "modelDescription.xml", "rnd.c",
-                                                     "rnd.h", "rnd_fmi2.c"]
+    assert sorted(p.name for p in out.iterdir()) == ["README.md", "design.json", "modelDescription.xml", "report.html",
+                                                     "rnd.c", "rnd.h", "rnd_fmi2.c"]
 
 
 def test_compensation_off_is_the_string_off():
