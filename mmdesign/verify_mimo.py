@@ -22,6 +22,7 @@ import numpy as np
 from . import progress
 from .build_mimo import CompiledMimo, compiled_mimo
 from .design.mimo import MimoDesign
+from .errors import DesignError
 from .model_mimo import MimoPlant
 from .reference_mimo import MimoTrajectory, controller_step_mimo, initial_state_mimo
 from .spec import Scenario
@@ -206,5 +207,11 @@ def check_reference_is_insensitive_mimo(d: MimoDesign, scenario: Scenario, mode:
     ctrl = d.spec.controller
     u_span = np.broadcast_to(np.asarray(ctrl.u_max, dtype=float) - np.asarray(ctrl.u_min, dtype=float), (d.mm.m,))
     gain = float(np.max(np.abs(probe.u - py.u) / u_span)) / PROBE
+    if gain == 0.0:  # the probe is blind: no input answers the reference (saturated, or y_c not reachable)
+        raise DesignError(
+            f"the closed loop of scenario '{scenario.name}' ({mode}) does not move any input when the reference "
+            "moves (the inputs are saturated throughout, or the reference does not reach them), so its "
+            "sensitivity to rounding cannot be measured and the C cannot be verified sample by sample; widen "
+            "controller.u_min/u_max, rescale the models (B_i, C_i), or make the scenario reachable")
     refuse_sensitive(gain, scenario.name, mode, tolerance, precision)
     return gain
