@@ -9,6 +9,7 @@ stages (:mod:`mmdesign.api`, :mod:`mmdesign.control_io`).
 >>> spec.Nm, spec.orders
 (2, (2, 3))
 """
+from . import blas  # noqa: F401  (first: pins the OpenBLAS kernel before numpy loads; mmdesign/blas.py)
 from .api import (Controller, Design, GeneratedController, MimoTrajectory, PartialModel, Spec, Summary, Trajectory,
                   VerifyReport, design, from_control, generate, load_design, load_spec, simulate, verify)
 from .errors import DesignError, MmdesignError, SpecError, UsageError, VerifyError

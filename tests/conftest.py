@@ -19,6 +19,8 @@ from pathlib import Path
 
 import pytest
 
+import mmdesign.blas  # noqa: F401  (before any test module imports numpy: the pinned OpenBLAS kernel, mmdesign/blas.py)
+
 ROOT = Path(__file__).resolve().parents[1]
 SPECS = ROOT / "specs"
 SHIPPED = ("numerical", "reactor")
