@@ -6,11 +6,10 @@ STAMP := $(VENV)/.installed
 IDENTIFIED := specs/reactor_identified.yaml
 LINEARIZED := specs/reactor_linearized.yaml
 # The three-tank identified from its plant: section (issue 19: MIMO identification), beside its linearised source
-MIMO_IDENTIFIED := specs/mimo/three_tank_identified.yaml
-SPECS := $(sort $(wildcard specs/*.yaml) $(IDENTIFIED) $(LINEARIZED))
-# MIMO specs whose C is generated and committed (issue 19): the library, the FMU and report.html;
-# they stay in specs/mimo/, outside the SISO tools that take specs/*.yaml (firmware, campaign: its own line)
-MIMO_SPECS := specs/mimo/three_tank.yaml
+MIMO_IDENTIFIED := specs/three_tank_identified.yaml
+# Every spec in specs/, SISO and MIMO (issue 19: the MIMO examples live beside the SISO ones; specs/mimo/
+# keeps links to them under the paths of before)
+SPECS := $(sort $(wildcard specs/*.yaml) $(IDENTIFIED) $(LINEARIZED) $(MIMO_IDENTIFIED))
 # The design reports show the Cortex-M4F figures of the last `make firmware` run (docs/firmware.json).
 FIRMWARE_JSON := $(if $(wildcard docs/firmware.json),--firmware docs/firmware.json)
 
@@ -26,12 +25,10 @@ $(STAMP): pyproject.toml
 
 venv: $(STAMP)
 
-## generate: design, render, compile and verify every spec in specs/ (and the MIMO specs of MIMO_SPECS,
-## without report.html) into generated/<name>/, then package each as generated/<name>/<name>.fmu (FMI 2.0, verified through FMPy; the .fmu holds a
+## generate: design, render, compile and verify every spec in specs/ (SISO and MIMO) into generated/<name>/, then package each as generated/<name>/<name>.fmu (FMI 2.0, verified through FMPy; the .fmu holds a
 ## binary built here, so it is rebuilt, not committed: .gitignore)
 generate: $(STAMP) $(IDENTIFIED) $(LINEARIZED) $(MIMO_IDENTIFIED)
 	@for s in $(SPECS); do $(PY) -m mmdesign generate $$s $(FIRMWARE_JSON) && $(PY) -m mmdesign fmu $$s || exit $$?; done
-	@for s in $(MIMO_SPECS); do $(PY) -m mmdesign generate $$s $(FIRMWARE_JSON) && $(PY) -m mmdesign fmu $$s || exit $$?; done
 
 # The linearised reactor: the Jacobian local models of the same plant at the activation centers, each
 # at its operating point (mmdesign linearize, deterministic like the identification).
@@ -48,10 +45,10 @@ $(IDENTIFIED): specs/reactor_plant.yaml $(wildcard mmdesign/identify/*.py mmdesi
 
 # The identified three-tank, the same way (seeded, deterministic): one MIMO model per center (B 3 x 2, C 3 x 3)
 # by output error from an excitation of both pumps about the operating points; its record is kept too.
-$(MIMO_IDENTIFIED): specs/mimo/three_tank_plant.yaml $(wildcard mmdesign/identify/*.py mmdesign/plant/*.py) \
+$(MIMO_IDENTIFIED): specs/three_tank_plant.yaml $(wildcard mmdesign/identify/*.py mmdesign/plant/*.py) \
 		mmdesign/model.py mmdesign/model_mimo.py mmdesign/validate.py mmdesign/keys.py mmdesign/specwrite.py \
 		mmdesign/expr.py | $(STAMP)
-	$(PY) -m mmdesign identify specs/mimo/three_tank_plant.yaml --excite --out $@ --record specs/data/three_tank_excite.csv
+	$(PY) -m mmdesign identify specs/three_tank_plant.yaml --excite --out $@ --record specs/data/three_tank_excite.csv
 
 ## test: the whole test suite
 test: $(STAMP)
@@ -82,10 +79,10 @@ plots: $(STAMP)
 ## fault suite, off/always/gated, with those studies' isolation tables (docs/campaign_mimo.md, plots in
 ## docs/campaign/mimo/)
 MC_RUNS ?= 500
-MIMO_CAMPAIGN := specs/mimo/three_tank.yaml specs/mimo/three_tank_plant.yaml specs/mimo/reactor2_plant.yaml
+MIMO_CAMPAIGN := specs/three_tank.yaml specs/three_tank_plant.yaml specs/reactor2_plant.yaml
 campaign: $(STAMP)
-	$(PY) -m mmdesign campaign specs/mimo/three_tank_plant.yaml --runs $(MC_RUNS) --seed 1 --workers 2 --quiet --out docs/campaign/three_tank_plant_mc
-	$(PY) -m mmdesign campaign specs/mimo/reactor2_plant.yaml --runs $(MC_RUNS) --seed 1 --workers 2 --quiet --out docs/campaign/reactor2_plant_mc
+	$(PY) -m mmdesign campaign specs/three_tank_plant.yaml --runs $(MC_RUNS) --seed 1 --workers 2 --quiet --out docs/campaign/three_tank_plant_mc
+	$(PY) -m mmdesign campaign specs/reactor2_plant.yaml --runs $(MC_RUNS) --seed 1 --workers 2 --quiet --out docs/campaign/reactor2_plant_mc
 	$(PY) -m mmdesign campaign $(MIMO_CAMPAIGN) --quiet --out docs/campaign_mimo.md --plots docs/campaign/mimo --studies docs/campaign/three_tank_plant_mc docs/campaign/reactor2_plant_mc
 	$(PY) -m mmdesign campaign specs/reactor_identified.yaml --runs $(MC_RUNS) --seed 1 --workers 2 --quiet --out docs/campaign/reactor_identified_mc
 	$(PY) -m mmdesign campaign specs/tank.yaml --runs $(MC_RUNS) --seed 1 --workers 2 --quiet --out docs/campaign/tank_mc

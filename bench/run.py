@@ -45,8 +45,8 @@ from bench.synth import synthetic_spec, with_synthesis  # noqa: E402
 STEP_SIZES = (2, 4, 8, 16)
 SHIPPED_DESIGNS = (("numerical", ROOT / "specs" / "numerical.yaml"), ("reactor", ROOT / "specs" / "reactor.yaml"),
                    ("zones", ROOT / "specs" / "zones.yaml"), ("reactor_identified", ROOT / "specs" / "reactor_identified.yaml"),
-                   ("three_tank", ROOT / "specs" / "mimo" / "three_tank.yaml"),
-                   ("reactor2_plant", ROOT / "specs" / "mimo" / "reactor2_plant.yaml"))
+                   ("three_tank", ROOT / "specs" / "three_tank.yaml"),
+                   ("reactor2_plant", ROOT / "specs" / "reactor2_plant.yaml"))
 MIMO_DESIGNS = ("three_tank", "reactor2_plant")
 DESIGN_SIZES = (2, 4, 6, 8, 16)
 BASELINE_TIMEOUT_S = 120.0  # the plain formulation from Nm = 8 on

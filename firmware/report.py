@@ -1,7 +1,6 @@
 """``make firmware``: Cortex-M4F build, size, stack and PIL report of every shipped spec.
 
-For each spec (default: ``specs/*.yaml`` as the Makefile's SPECS, and the MIMO specs of
-``specs/mimo/`` whose C is committed under ``generated/``, the Makefile's MIMO_SPECS) and each
+For each spec (default: ``specs/*.yaml``, SISO and MIMO, as the Makefile's SPECS) and each
 precision (double, float) this
 
 1. renders the controller and cross-compiles it with arm-none-eabi-gcc
@@ -88,10 +87,9 @@ class Row:
 
 
 def default_specs() -> list[Path]:
-    """Every shipped spec with its C under generated/: the Makefile's SPECS (specs/*.yaml) and MIMO_SPECS
-    (the specs of specs/mimo/ whose generated/<name>/ is committed)."""
-    mimo = [p for p in sorted((ROOT / "specs" / "mimo").glob("*.yaml")) if (ROOT / "generated" / p.stem).is_dir()]
-    return sorted((ROOT / "specs").glob("*.yaml")) + mimo
+    """Every shipped spec with its C under generated/: the Makefile's SPECS (specs/*.yaml, SISO and MIMO;
+    specs/mimo/ only links to the MIMO ones under their paths of before)."""
+    return [p for p in sorted((ROOT / "specs").glob("*.yaml")) if (ROOT / "generated" / p.stem).is_dir()]
 
 
 def pil_runs(d, precision: str, co, refs: dict) -> list[tuple]:

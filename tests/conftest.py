@@ -26,6 +26,14 @@ SPECS = ROOT / "specs"
 SHIPPED = ("numerical", "reactor")
 
 
+def shipped_specs(siso: bool | None = None) -> list[Path]:
+    """The spec files of specs/ (SISO and MIMO since issue 19); ``siso`` keeps only the one kind."""
+    from mmdesign.spec import load_spec
+
+    every = sorted(SPECS.glob("*.yaml"))
+    return every if siso is None else [p for p in every if load_spec(p).is_siso == siso]
+
+
 def require_tool(*tools: str) -> None:
     """Skip when a tool is missing locally; with CI set, a missing tool is a failure."""
     missing = [t for t in tools if shutil.which(t) is None]

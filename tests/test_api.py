@@ -172,7 +172,7 @@ def test_a_dict_spec_saves_to_a_file_with_its_hash(numerical, tmp_path):
 
 @pytest.fixture(scope="module")
 def three_tank():
-    return mmdesign.design(SPECS / "mimo" / "three_tank.yaml")
+    return mmdesign.design(SPECS / "three_tank.yaml")
 
 
 def test_a_mimo_run_has_the_cli_s_table_and_a_figure_with_units(three_tank, tmp_path, capsys):
@@ -182,7 +182,7 @@ def test_a_mimo_run_has_the_cli_s_table_and_a_figure_with_units(three_tank, tmp_
     run = mmdesign.simulate(d, "fault_h1")
     assert isinstance(run, mmdesign.MimoTrajectory) and run.f_hat.shape == (600, 3)
     frame = run.to_dataframe()
-    spec_path = str(SPECS / "mimo" / "three_tank.yaml")
+    spec_path = str(SPECS / "three_tank.yaml")
     assert main(["simulate", spec_path, "--scenario", "fault_h1", "--out", str(tmp_path / "r.csv"),
                  "--plot", str(tmp_path / "r.svg")]) == 0
     header = (tmp_path / "r.csv").read_text().splitlines()[0].split(",")

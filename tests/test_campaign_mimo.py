@@ -16,8 +16,8 @@ from mmdesign.pipeline import design
 from mmdesign.spec import load_spec
 
 ROOT = Path(__file__).resolve().parents[1]
-THREE_TANK = ROOT / "specs" / "mimo" / "three_tank.yaml"
-THREE_TANK_PLANT = ROOT / "specs" / "mimo" / "three_tank_plant.yaml"
+THREE_TANK = ROOT / "specs" / "three_tank.yaml"
+THREE_TANK_PLANT = ROOT / "specs" / "three_tank_plant.yaml"
 
 
 def steps_and_others(spec):

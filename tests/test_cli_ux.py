@@ -19,7 +19,7 @@ from mmdesign import progress
 from mmdesign.cli import build_parser
 from mmdesign.errors import DesignError
 
-from .conftest import ROOT, SPECS, run_cli, run_module
+from .conftest import ROOT, SPECS, run_cli, run_module, shipped_specs
 
 DATA = Path(__file__).resolve().parent / "data"
 TANKS = DATA / "two_tanks.yaml"
@@ -447,8 +447,9 @@ SMALL = ("numerical", "reactor", "two_tanks")  # the others' LMIs take seconds e
 
 
 @pytest.mark.parametrize("path", [p if p.stem in SMALL else pytest.param(p, marks=pytest.mark.slow)
-                                  for p in sorted(SPECS.glob("*.yaml")) + [TANKS]], ids=lambda p: p.stem)
+                                  for p in shipped_specs(siso=True) + [TANKS]], ids=lambda p: p.stem)
 def test_the_default_synthesis_certifies_the_alpha_of_lmi_on_every_shipped_spec(path):
+    """The SISO specs (the MIMO observer's synthesis has one path: tests/test_mimo.py)."""
     from mmdesign.design import design_observer
     from mmdesign.model import build_multimodel
     from mmdesign.spec import load_spec

@@ -201,6 +201,9 @@ def test_committed_generated_sources_are_not_stale(spec_file, design_of):
     folder = ROOT / "generated" / name
     for fname, text in fresh.items():
         assert (folder / fname).read_text() == text, f"generated/{name}/{fname} is stale: run make generate"
+    # <name>.fmu is built by make generate and ignored by git (.gitignore: generated/*/*.fmu); report.html is
+    # checked against these sources by tests/test_report.py and tests/test_campaign_mimo.py
+    assert sorted(p.name for p in folder.iterdir() if p.suffix != ".fmu") == sorted([*fresh, "report.html"])
 
 
 def test_design_json_has_the_contract_fields(designs):

@@ -28,7 +28,7 @@ from .conftest import require_tool
 from .test_mimo import DUO, duo
 
 ROOT = Path(__file__).resolve().parent.parent
-THREE_TANK = ROOT / "specs" / "mimo" / "three_tank.yaml"
+THREE_TANK = ROOT / "specs" / "three_tank.yaml"
 
 GATED_DUO = ("supervisor: {hysteresis: 0.1}", "supervisor: {hysteresis: 0.1}\ncompensation: gated\n"
              "detector: {settle: 20, noise_std: 0.002}")
@@ -261,24 +261,6 @@ def test_the_python_api_runs_the_mimo_c(tmp_path):
 
 
 # --------------------------------------------------------------------------- the committed MIMO sources
-
-
-def test_committed_mimo_sources_are_not_stale(three_tank_d):
-    """generated/three_tank/ (make generate, MIMO_SPECS) equals a fresh render: the golden files of the
-    MIMO example."""
-    from mmdesign.design.artifact import design_json
-
-    from mmdesign.fmu import committed_sources
-
-    fresh = render(three_tank_d, firmware=ROOT / "docs" / "firmware.json") | {"design.json": design_json(three_tank_d)} \
-        | committed_sources(three_tank_d)
-    folder = ROOT / "generated" / "three_tank"
-    # <name>.fmu is built there by make generate and ignored by git (.gitignore: generated/*/*.fmu); report.html
-    # is checked against these sources by tests/test_campaign_mimo.py
-    assert sorted(p.name for p in folder.iterdir() if p.suffix != ".fmu") == sorted([*fresh, "report.html"])
-    for fname, text in fresh.items():
-        assert (folder / fname).read_text() == text, f"generated/three_tank/{fname} is stale: run make generate"
-    assert "specs/mimo/three_tank.yaml" in (ROOT / "Makefile").read_text()
 
 
 @pytest.mark.parametrize("fmi", ["2", "3"])

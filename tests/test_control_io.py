@@ -116,7 +116,7 @@ def test_a_mimo_spec_goes_through_python_control_in_and_out():
     """The three-tank's partial models out as 2-input 3-output StateSpace, back in through from_control: the same
     LQ bank; each controller's closed loop has the design's poles and an identity DC gain from y_ref_j to the
     tracked y_j, and its step response is the unsaturated MIMO law of eqs. (4)-(6) sample by sample."""
-    spec = mmdesign.load_spec(SPECS / "mimo" / "three_tank.yaml")
+    spec = mmdesign.load_spec(SPECS / "three_tank.yaml")
     d = mmdesign.design(spec)
     systems = [spec.partial_model(i).to_control() for i in range(spec.Nm)]
     assert [(g.ninputs, g.noutputs) for g in systems] == [(2, 3)] * 3

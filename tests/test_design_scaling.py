@@ -71,8 +71,8 @@ def test_shipped_mimo_specs_are_designed_as_written():
     """Every shipped MIMO spec's balancing factors are within 16 of 1: its design and C are unchanged."""
     from mmdesign.design.scaling import state_scaling
 
-    shipped = sorted((SPECS / "mimo").glob("*.yaml"))
-    assert shipped
+    shipped = [p for p in sorted(SPECS.glob("*.yaml")) if not parse_spec(p.read_text(), str(p)).is_siso]
+    assert len(shipped) == 4
     for path in shipped:
         assert state_scaling(parse_spec(path.read_text(), str(path))) is None, path.name
 

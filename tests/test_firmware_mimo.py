@@ -97,7 +97,8 @@ def test_make_firmware_measures_the_committed_mimo_specs():
 
     specs = report.default_specs()
     assert THREE_TANK.resolve() in [p.resolve() for p in specs]
-    assert all((ROOT / "generated" / p.stem).is_dir() for p in specs if p.parent.name == "mimo")
+    assert all((ROOT / "generated" / p.stem).is_dir() for p in specs)
+    assert len(specs) == len(set(p.resolve() for p in specs))  # specs/mimo/'s links are not measured twice
     worst = {"u_0": 1e-10, "u_1": 3e-10, "u_i": 9.0, "f_hat_0": 2e-11, "y_true_0": 0.0}
     assert report.worst_of(worst, "u") == 3e-10 and report.worst_of(worst, "f_hat") == 2e-11
     assert report.worst_of({"u": 5e-12, "y_true": 1e-12}, "u") == 5e-12

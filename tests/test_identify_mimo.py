@@ -170,13 +170,13 @@ def test_fit_centers_on_a_mimo_spec_is_refused_exit_3(tmp_path):
 
 # --------------------------------------------------------------------------- the three-tank (slow)
 
-TANKS = SPECS / "mimo" / "three_tank_plant.yaml"
-IDENTIFIED = SPECS / "mimo" / "three_tank_identified.yaml"
+TANKS = SPECS / "three_tank_plant.yaml"
+IDENTIFIED = SPECS / "three_tank_identified.yaml"
 
 
 @pytest.mark.slow
 def test_the_three_tank_is_identified_from_its_plant_as_committed(tmp_path):
-    """`make specs/mimo/three_tank_identified.yaml`: every output's validation NRMSE under 0.1, and the same
+    """`make specs/three_tank_identified.yaml`: every output's validation NRMSE under 0.1, and the same
     spec and record byte for byte (seeded excitation, deterministic IPOPT)."""
     out, rec = tmp_path / "three_tank_identified.yaml", tmp_path / "three_tank_excite.csv"
     res = run_cli("identify", TANKS, "--excite", "--out", out, "--record", rec, cwd=ROOT)
@@ -241,11 +241,11 @@ def test_the_identified_three_tank_isolates_each_sensor_fault_and_tracks_on_its_
 
 @pytest.mark.slow
 def test_the_two_sensor_reactor_is_identified_with_operating_points(tmp_path):
-    """m = 1, p = 2 (specs/mimo/reactor2_plant.yaml with identification {offsets: true, initial: spec}): both
+    """m = 1, p = 2 (specs/reactor2_plant.yaml with identification {offsets: true, initial: spec}): both
     thermometers fitted under the default NRMSE threshold, the written spec checks; without offsets (the
     shipped spec has no identification: section) the paper's offset-free form misses it and is refused,
     exit 3, with the fit of each output."""
-    src = SPECS / "mimo" / "reactor2_plant.yaml"
+    src = SPECS / "reactor2_plant.yaml"
     variant = tmp_path / "reactor2_plant.yaml"
     variant.write_text(src.read_text() + "identification:\n  offsets: true\n  initial: spec\n"
                        "  excite: {noise_std: 0.05, seed: 1}\n")

@@ -1,7 +1,7 @@
 """MIMO specs (issue 19): m inputs, p outputs, q sensor faults, through spec -> model -> design -> reference.
 
 The fast tests use a small two-model spec (m = p = q = 2); the three-tank benchmark
-(specs/mimo/three_tank.yaml: m = 2, p = 3, q = 3) designs in about 15 s and is marked slow.
+(specs/three_tank.yaml: m = 2, p = 3, q = 3) designs in about 15 s and is marked slow.
 Every SISO spec keeps its types and its generated C (tests/test_codegen.py, the golden test).
 """
 from __future__ import annotations
@@ -88,8 +88,13 @@ def test_a_mimo_spec_reads_with_its_sizes_and_matrix_forms():
 
 
 def test_every_shipped_siso_spec_keeps_its_scalar_types():
-    for path in sorted(SPECS.glob("*.yaml")):
-        s = load_spec(path)
+    shipped = [load_spec(p) for p in sorted(SPECS.glob("*.yaml"))]
+    siso = [(s, s.source) for s in shipped if s.is_siso]
+    # specs/ holds both (issue 19): every spec that is not SISO is one of the MIMO examples, named here
+    assert sorted(s.name for s in shipped if not s.is_siso) == ["reactor2_plant", "three_tank", "three_tank_identified",
+                                                                 "three_tank_plant"]
+    assert len(siso) >= 9
+    for s, path in siso:
         assert s.is_siso and isinstance(s.F, float) and isinstance(s.controller.R, float), path
         assert all(m.B.ndim == 1 and m.C.ndim == 1 for m in s.partial_models), path
         assert all(isinstance(c, float) for c in s.activation.centers) and isinstance(s.activation.sigma, float)
@@ -124,21 +129,24 @@ def test_a_wrong_mimo_shape_is_one_located_line(old, new, where, expected):
     assert line.startswith(where) and expected in line.split(", expected ", 1)[1] + line, line
 
 
-def test_the_three_tank_spec_is_valid_for_the_schema_and_lives_outside_the_siso_pipeline():
-    """specs/mimo/ holds the MIMO examples until their C exists: make generate, the golden test and the
-    firmware build take specs/*.yaml, and would refuse them (exit 3)."""
+def test_the_three_tank_spec_is_valid_for_the_schema_and_its_old_path_still_works():
+    """The MIMO examples live in specs/ beside the SISO ones (issue 19 names specs/three_tank_plant.yaml);
+    specs/mimo/ keeps links to them under the paths of before."""
     import json
 
     import jsonschema
 
     from mmdesign.yamlpos import load_located
 
-    path = SPECS / "mimo" / "three_tank.yaml"
+    path = SPECS / "three_tank.yaml"
     schema = json.loads((SPECS.parent / "mmdesign" / "spec.schema.json").read_text())
     jsonschema.Draft202012Validator(schema).validate(load_located(path.read_text()).data)
     s = load_spec(path)
     assert (s.inputs, s.outputs, s.faults, s.tracked) == (2, 3, 3, (0, 1)) and not s.is_siso
-    assert path.read_text().startswith("# yaml-language-server: $schema=../../mmdesign/spec.schema.json")
+    assert path.read_text().startswith("# yaml-language-server: $schema=../mmdesign/spec.schema.json")
+    for old in sorted((SPECS / "mimo").glob("*.yaml")):  # the paths of before read the same spec
+        assert old.is_symlink() and old.resolve() == (SPECS / old.name).resolve() and load_spec(old).name == old.stem
+    assert len(list((SPECS / "mimo").glob("*.yaml"))) == 4
 
 
 def test_a_number_still_means_one_output_and_one_fault():
@@ -332,12 +340,12 @@ def test_the_python_api_designs_and_simulates_a_mimo_spec(tmp_path):
 def three_tank() -> MimoDesign:
     from mmdesign.pipeline import design
 
-    return design(load_spec(SPECS / "mimo" / "three_tank.yaml"))
+    return design(load_spec(SPECS / "three_tank.yaml"))
 
 
 class Torricelli:
     """The three-tank plant the spec's models linearise, written in numpy independently of the tool's MIMO
-    plant: section (specs/mimo/three_tank_plant.yaml, which tests/test_mimo_plant.py checks against it). Levels h1, h2, h3 in cm, pump flows Q1 (tank 1), Q2 (tank 2) in ml/s,
+    plant: section (specs/three_tank_plant.yaml, which tests/test_mimo_plant.py checks against it). Levels h1, h2, h3 in cm, pump flows Q1 (tank 1), Q2 (tank 2) in ml/s,
     outflows q = az Sn sgn(dh) sqrt(2 g |dh|) from tank 1 to 3, 3 to 2, and 2 out; RK4 over T = 5 s."""
 
     A, SN, AZ, G = 154.0, 0.5, (0.5, 0.5, 0.675), 981.0
@@ -376,7 +384,7 @@ def test_the_three_tank_models_are_the_zoh_linearisation_of_the_torricelli_plant
     from scipy.linalg import expm
 
     plant = Torricelli()
-    for m in load_spec(SPECS / "mimo" / "three_tank.yaml").partial_models:
+    for m in load_spec(SPECS / "three_tank.yaml").partial_models:
         u0, x0 = np.asarray(m.operating_point.u), m.operating_point.x
         np.testing.assert_allclose(plant.equilibrium(u0), x0, rtol=1e-8)
         eps = 1e-6

@@ -1,6 +1,6 @@
 """A MIMO plant: section (issue 19): m input names, p output expressions, through the reader, the
 simulator, linearize, simulate --plant and the detectors' calibration on the plant; the three-tank
-benchmark against its own nonlinear plant (specs/mimo/three_tank_plant.yaml).
+benchmark against its own nonlinear plant (specs/three_tank_plant.yaml).
 
 The fast tests read and refuse sections and linearise (seconds); the three-tank design with its
 calibration on 13 plants takes about 20 s and the closed-loop tests are marked slow.
@@ -21,7 +21,7 @@ from mmdesign.spec import load_spec
 
 from .conftest import SPECS
 
-TANKS = SPECS / "mimo" / "three_tank_plant.yaml"
+TANKS = SPECS / "three_tank_plant.yaml"
 
 TWO = textwrap.dedent("""\
     plant:

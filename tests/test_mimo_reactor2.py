@@ -1,4 +1,4 @@
-"""The two-sensor reactor (issue 19): specs/mimo/reactor2_plant.yaml, the reactor of
+"""The two-sensor reactor (issue 19): specs/reactor2_plant.yaml, the reactor of
 specs/reactor_plant.yaml with the jacket temperature as a second sensor (m = 1, p = 2, q = 2, theta_r
 tracked), against its nonlinear plant and one drawn from its uncertainty. Its design with the
 calibration on 13 plants takes about 50 s: the closed-loop tests are marked slow."""
@@ -14,7 +14,7 @@ from mmdesign.spec import load_spec
 
 from .conftest import SPECS
 
-REACTOR2 = SPECS / "mimo" / "reactor2_plant.yaml"
+REACTOR2 = SPECS / "reactor2_plant.yaml"
 
 
 def test_the_two_sensor_reactor_is_the_reactor_plant_with_the_jacket_measured(tmp_path):
