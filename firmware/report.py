@@ -39,6 +39,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path[:0] = [str(ROOT), str(ROOT / "firmware")]  # this checkout's mmdesign, firmware/target.py
 
+import mmdesign.blas  # noqa: E402,F401  (before target imports numpy: the pinned OpenBLAS kernel, mmdesign/blas.py)
 import target  # noqa: E402  (firmware/target.py)
 import target_mimo  # noqa: E402  (firmware/target_mimo.py)
 

@@ -20,7 +20,9 @@
  * and 3 exponentials).
  * Memory: sizeof(reactor2_plant_state_t) = 432 B, sizeof(reactor2_plant_out_t) = 152 B (double, no padding:
  * the same on the host and on the Cortex-M4F); no .data, no .bss.
- * Stack and instruction figures: not measured for this spec (make firmware, then make generate).
+ * Cortex-M4F (make firmware, -O2, hard float, this spec): flash 11532 B, stack of reactor2_plant_step()
+ * 672 B; 26162 instructions per step on the Cortex-M4 (mean over the PIL runs under
+ * QEMU -icount, the longest step 26840).
  * Sensor loss and state integrity (the SISO library's guard, docs/method.md, "The MIMO C"): a y_meas with
  * any entry NaN, infinite or beyond +-1e+09 is a lost sample (the observer's prediction stands in for all
  * of y(k), the detectors wait, STATUS_INPUT_INVALID and STATUS_ESTIMATE_INVALID); 50 of them in a row give
