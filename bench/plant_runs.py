@@ -70,27 +70,36 @@ def one_run(run: int) -> dict:
                 m["active_299"] = int(column(rows, cols, "active")[FAULT_START - 1])
                 m["error_299"] = float(column(rows, cols, "y_true")[FAULT_START - 1] - column(rows, cols, "y_ref")[FAULT_START - 1])
             out[f"{sc.name}/{mode}"] = m
-        if sc.name == "no_fault":  # the residual's own motion after k = 300, noise-free
-            rows, _ = _noise_free(job, dr, si)
-            r = column(rows, cols, "f_hat")
-            out["residual_motion"] = float(np.sqrt(np.mean((r[FAULT_START:FAULT_START + WINDOW] - r[FAULT_START - 1]) ** 2)))
+    out["residual_motion"] = residual_motion(job, run)
     return out
 
 
-def _noise_free(job: Job, dr, si: int):
+def residual_motion(job: Job, run: int) -> float:
+    """RMS of r(k) - r(299), k = 300..419, in run ``run``'s no_fault scenario without noise, compensation
+    off: how far the fault-free residual moves in the 4 h after the campaign's faults start."""
+    si = [sc.name for sc in job.scenarios].index("no_fault")
     scs = list(job.scenarios)
     scs[si] = dataclasses.replace(scs[si], noise_std=0.0)
-    return run_one(dataclasses.replace(job, scenarios=tuple(scs)), dr, si, "off")
+    rows, status = run_one(dataclasses.replace(job, scenarios=tuple(scs)), draw(job, run), si, "off")
+    r = column(rows, job.sources.columns, "f_hat")
+    return math.nan if status else float(np.sqrt(np.mean((r[FAULT_START:FAULT_START + WINDOW] - r[FAULT_START - 1]) ** 2)))
 
 
-def runs_of(path: str, runs: int, seed: int, workers: int) -> tuple[DetectorDesign, list[dict]]:
-    spec = load_spec(path)
-    d = design(spec)
+def job_of(d, seed: int) -> Job:
+    """The campaign job of design ``d`` against its plant: section (modes off and gated), its RK4 step count
+    checked against CVODES as ``mmdesign campaign`` does, the loop compiled."""
+    spec = d.spec
     sources = loop_sources(d, nonlinear_plant_functions(spec.plant), "")
     job = campaign_job(d, sources, scenarios_of(spec), ("off", "gated"), seed, spec.campaign.settle, spec.plant)
     span = max(1.0, max(float(np.max(np.abs(v))) for sc in job.scenarios for _, v in sc.reference))
     job = dataclasses.replace(job, substeps=check_substeps(job, 1e-6 * span)[0])
     load(sources)
+    return job
+
+
+def runs_of(path: str, runs: int, seed: int, workers: int) -> tuple[DetectorDesign, list[dict]]:
+    d = design(load_spec(path))
+    job = job_of(d, seed)
     with Pool(workers, initializer=_init, initargs=(job, d.detector)) as pool:
         return d.detector, pool.map(one_run, range(runs), chunksize=max(1, runs // (8 * workers)))
 
