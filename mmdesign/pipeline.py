@@ -9,7 +9,9 @@ previous folder as it was.
 from __future__ import annotations
 
 import tempfile
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any, Callable
 
 from .build import build_library
 from .build_mimo import build_mimo_library
@@ -36,64 +38,66 @@ def design(spec: Spec) -> Design:
     return calibrated(d) if spec.is_siso else calibrated_mimo(d)  # type: ignore[arg-type]
 
 
+@dataclass(frozen=True)
+class _Stages:
+    """What a SISO and a MIMO ``generate`` do differently: the stage functions. The order of the
+    stages and what is printed are :func:`generate`'s, one sequence for both."""
+
+    admit: Callable[[Spec], None]  # before the design: refuse what the C does not cover
+    check: Callable[[Spec, Design, bool], None]  # after the design (the bool: ``force``)
+    build: Callable[[dict[str, str], Design, Path], Any]  # the compiled library of the C sources
+    verify: Callable[[Design, Any], Any]  # the compiled library against the Python reference
+    label: Callable[[Spec], str]  # after the spec's name on the first line printed
+    compile_unverified: bool  # compile the C with verification off too
+
+
+def _check_detectable(spec: Spec, d: Design, force: bool) -> None:
+    """A gated design whose detector misses its own scenarios' faults is refused unless ``force``."""
+    if d.detector is not None and not force:
+        check_detectable(d, d.detector, calibration_plant(spec))
+
+
+SISO = _Stages(admit=lambda spec: None, check=_check_detectable,
+               build=lambda library, d, folder: build_library(library, d, folder=folder),
+               verify=verify_design, label=lambda spec: "", compile_unverified=True)
+MIMO = _Stages(admit=refuse_uncovered_spec, check=lambda spec, d, force: None,
+               build=lambda library, d, folder: build_mimo_library(library, d, folder=folder),  # type: ignore[arg-type]
+               verify=verify_mimo,  # type: ignore[arg-type]
+               label=lambda spec: f" (MIMO: m = {spec.inputs}, p = {spec.outputs}, q = {spec.faults})",
+               compile_unverified=False)
+
+
 def generate(spec: Spec, out: Path, verify: bool = True, force: bool = False, firmware: Path | None = None) -> str:
     """Generate ``out`` (``<name>.h``, ``<name>.c``, ``design.json``, ``README.md``, the FMU's
     ``modelDescription.xml`` and ``<name>_fmi2.c`` and, when verified, ``report.html``); return a
-    summary. ``firmware``: the firmware.json whose figures the report, the README and the header show.
+    summary whose first line counts the files written. ``firmware``: the firmware.json whose figures
+    the report, the README and the header show.
 
-    A gated design whose detector misses its own scenarios' faults is refused unless ``force``. A MIMO spec
-    gets the MIMO library (:func:`generate_mimo`)."""
-    if not spec.is_siso:
-        return generate_mimo(spec, out, verify, firmware)
+    A SISO spec's C is compiled (also with ``verify`` off) and verified against the Python reference
+    (mmdesign.verify); a gated design whose detector misses its own scenarios' faults is refused unless
+    ``force``. A MIMO spec (issue 19) gets the MIMO library, verified against its reference
+    (mmdesign.verify_mimo; compiled only to verify); its C is refused (exit 3) where the spec uses what
+    the MIMO C does not cover (mmdesign.codegen_mimo.refuse_uncovered), before the design."""
+    stages = SISO if spec.is_siso else MIMO
+    stages.admit(spec)
     d = design(spec)
-    if d.detector is not None and not force:
-        check_detectable(d, d.detector, calibration_plant(spec))
+    stages.check(spec, d, force)
     files = render(d, firmware=firmware)
     files["design.json"] = design_json(d)
     library = {k: v for k, v in files.items() if k.endswith((".c", ".h"))}
     files.update(committed_sources(d))  # the FMU's description and FMI wrapper (mmdesign fmu builds the FMU)
-    with tempfile.TemporaryDirectory(prefix="mmdesign-build-") as tmp:
-        lib = build_library(library, d, folder=Path(tmp))
-        lines = [f"generated '{spec.name}': alpha = {d.observer.alpha:.6g}, {{files}} files"]  # counted when written
-        if verify:
-            report = verify_design(d, lib)
-            lines.append(report.text())
-            if not report.ok:
-                raise VerifyError(report.text(), report)
-            files["report.html"] = render_report(d, report, firmware)
-    with atomic_dir(out) as folder:
-        for fname, text in sorted(files.items()):
-            (folder / fname).write_text(text)
-    lines[0] = lines[0].replace("{files}", str(len(files)))  # report.html is added after the first line
-    lines.append(f"wrote {out}/: " + ", ".join(sorted(files)))
-    return "\n".join(lines)
-
-
-def generate_mimo(spec: Spec, out: Path, verify: bool = True, firmware: Path | None = None) -> str:
-    """``generate`` of a MIMO spec (issue 19): ``<name>.h``, ``<name>.c``, ``README.md``, ``design.json`` and
-    the FMU's ``modelDescription.xml`` and ``<name>_fmi2.c``, verified against the Python reference
-    (mmdesign.verify_mimo) before anything is written, and when verified ``report.html``
-    (mmdesign.report_mimo). ``firmware``: the firmware.json whose figures the README, the header and the
-    report quote (``make firmware`` measures the MIMO specs of generated/ too). The C is refused
-    (exit 3) where the spec uses what the MIMO C does not cover (mmdesign.codegen_mimo.refuse_uncovered),
-    before the design."""
-    refuse_uncovered_spec(spec)
-    d = design(spec)
-    files = render(d, firmware=firmware)
-    files["design.json"] = design_json(d)
-    library = {k: v for k, v in files.items() if k.endswith((".c", ".h"))}
-    files.update(committed_sources(d))  # the FMU's description and FMI wrapper (mmdesign fmu builds the FMU)
-    lines = [f"generated '{spec.name}' (MIMO: m = {spec.inputs}, p = {spec.outputs}, q = {spec.faults}): "
-             f"alpha = {d.observer.alpha:.6g}, {len(files)} files"]
-    if verify:
+    checks: list[str] = []
+    if verify or stages.compile_unverified:
         with tempfile.TemporaryDirectory(prefix="mmdesign-build-") as tmp:
-            report = verify_mimo(d, build_mimo_library(library, d, folder=Path(tmp)))  # type: ignore[arg-type]
-        lines.append(report.text())
-        if not report.ok:
-            raise VerifyError(report.text(), report)
-        files["report.html"] = render_report(d, report, firmware)
+            lib = stages.build(library, d, Path(tmp))
+            if verify:
+                report = stages.verify(d, lib)
+                checks.append(report.text())
+                if not report.ok:
+                    raise VerifyError(report.text(), report)
+                files["report.html"] = render_report(d, report, firmware)
     with atomic_dir(out) as folder:
         for fname, text in sorted(files.items()):
             (folder / fname).write_text(text)
-    lines.append(f"wrote {out}/: " + ", ".join(sorted(files)))
-    return "\n".join(lines)
+    return "\n".join([f"generated '{spec.name}'{stages.label(spec)}: alpha = {d.observer.alpha:.6g}, "
+                      f"{len(files)} files", *checks, f"wrote {out}/: " + ", ".join(sorted(files))])

@@ -1,0 +1,39 @@
+"""``mmdesign generate`` (mmdesign.pipeline): one stage sequence for a SISO and a MIMO spec, and its
+summary, whose first line counts the files it wrote."""
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import pytest
+
+from .conftest import SPECS, require_tool, run_cli
+from .test_mimo import DUO
+
+
+def _spec(tmp_path: Path, kind: str) -> Path:
+    if kind == "siso":
+        return SPECS / "numerical.yaml"
+    path = tmp_path / "duo.yaml"
+    path.write_text(DUO)
+    return path
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", ["siso", "mimo"])
+@pytest.mark.parametrize("verify", [True, False], ids=["verified", "no-verify"])
+def test_the_printed_file_count_is_the_files_written(tmp_path, kind, verify):
+    """The count of the first line, the names of the last and the folder agree (the MIMO summary
+    counted before report.html was added, one fewer than it wrote)."""
+    require_tool("gcc")
+    out = tmp_path / "gen"
+    res = run_cli("generate", _spec(tmp_path, kind), "--out", out, *([] if verify else ["--no-verify"]))
+    assert res.returncode == 0, res.stderr
+    lines = res.stdout.strip().splitlines()
+    counted = re.fullmatch(r"generated '\w+'( \(MIMO: [^)]*\))?: alpha = \S+, (\d+) files", lines[0])
+    assert counted is not None, lines[0]
+    assert bool(counted.group(1)) == (kind == "mimo")
+    written = sorted(p.name for p in out.iterdir())
+    assert lines[-1] == f"wrote {out}/: " + ", ".join(written)
+    assert int(counted.group(2)) == len(written)
+    assert ("report.html" in written) == verify and ("verified" in lines) == verify
