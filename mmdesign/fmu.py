@@ -118,7 +118,7 @@ def fmu_sources(d: Design, precision: str | None = None, fmi: str | int = "2") -
     for v in variables:  # the first value reference of each name (y_meas_0 -> y_meas)
         first.setdefault(v["name"].rsplit("_", 1)[0] if v["name"][-1].isdigit() else v["name"], v["vr"])
     ctx = dict(base, guid=guid(d, fmi, precision), fmi=fmi, variables=variables, vr=first,
-               core="fmu_core.c.j2" if d.spec.is_siso else "fmu_core_mimo.c.j2",
+               mimo=not d.spec.is_siso,  # templates/fmu_core.c.j2: the MIMO core's value references and loops
                source_files=[f"{name}.c", wrapper],
                inputs=[v["index"] for v in variables if v["causality"] == "input"],
                input_vrs=[v["vr"] for v in variables if v["causality"] == "input"],
@@ -207,6 +207,7 @@ class FmuController:
         self.own_dir = unzipdir is None
         self.nx, self.nm = (d.mm.N1 if d.spec.is_siso else d.mm.n + d.mm.q), d.mm.Nm
         self.T = d.mm.T
+        self.vr_comp = VR["compensation"]  # the compensation parameter's value reference (MIMO: its own)
         kw = dict(guid=self.md.guid, unzipDirectory=str(self.unzipdir),
                   modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=instance)
         if self.fmi == "2":
@@ -236,7 +237,7 @@ class FmuController:
     def reset(self, ftc: bool | str = True) -> None:
         if self.started:
             self.fmu.reset()
-        self._set_int(VR["compensation"], mode_code(ftc))
+        self._set_int(self.vr_comp, mode_code(ftc))
         if self.fmi == "2":
             self.fmu.setupExperiment(startTime=0.0)
         self.fmu.enterInitializationMode()
@@ -273,16 +274,6 @@ class MimoFmuController(FmuController):
         self.vr_int = [vr["active"], vr["detected"], vr["status"]]
         self.vr_comp, self.p, self.m, self.tracked = vr["compensation"], mm.p, mm.m, list(mm.tracked)
         self.nf = mm.q
-
-    def reset(self, ftc: bool | str = True) -> None:
-        if self.started:
-            self.fmu.reset()
-        self._set_int(self.vr_comp, mode_code(ftc))
-        if self.fmi == "2":
-            self.fmu.setupExperiment(startTime=0.0)
-        self.fmu.enterInitializationMode()
-        self.fmu.exitInitializationMode()
-        self.started, self.t = True, 0.0
 
     def stepper(self, ftc: str):
         """:meth:`reset` in mode ``ftc``, then the :data:`mmdesign.verify_mimo.Stepper` of the instance."""
