@@ -48,52 +48,69 @@ def compile_shared(sources: list[Path], include: Path, out: Path, extra: list[st
                          + res.stderr)
 
 
-class _Lib:
-    """ctypes view of one compiled controller library."""
+class ControllerLib:
+    """ctypes view of one compiled controller library, SISO or MIMO: ``Out``, the ctypes layout of its
+    ``<name>_out_t``, checked against the sizeof and the offsets of ``fields`` that the ABI probe
+    reports; the state buffer, ``<name>_init`` and ``<name>_set_compensation``."""
 
-    def __init__(self, path: Path, name: str, nx: int, nm: int, real: type) -> None:
+    def __init__(self, path: Path, name: str, Out: type, fields: tuple[str, ...]) -> None:
         self.dll = ctypes.CDLL(str(path))
-        self.nx, self.nm, self.real = nx, nm, real
         abi = self.dll.mmd_abi
         abi.restype, abi.argtypes = ctypes.c_size_t, [ctypes.c_int]
+        expected = [ctypes.sizeof(Out)] + [getattr(Out, f).offset for f in fields]
+        got = [abi(1)] + [abi(2 + i) for i in range(len(fields))]
+        if expected != got:
+            raise BuildError(f"ABI mismatch of {name}_out_t: ctypes {expected}, C {got}")
+        self.Out, self.out = Out, Out()
+        self.state = ctypes.create_string_buffer(abi(0))
+        self.init = self.function(f"{name}_init", [ctypes.c_void_p], None)
+        self.set_comp = self.function(f"{name}_set_compensation", [ctypes.c_void_p, ctypes.c_int32], ctypes.c_int32)
+
+    def function(self, symbol: str, argtypes: list, restype: type | None):
+        """The library's function ``symbol``, with its C signature."""
+        f = getattr(self.dll, symbol)
+        f.argtypes, f.restype = argtypes, restype
+        return f
+
+
+class _Lib(ControllerLib):
+    """ctypes view of one compiled SISO controller library."""
+
+    def __init__(self, path: Path, name: str, nx: int, nm: int, real: type) -> None:
+        self.nx, self.nm, self.real = nx, nm, real
 
         class Out(ctypes.Structure):
             _fields_ = [("u", real), ("f_hat", real), ("active", ctypes.c_int32), ("status", ctypes.c_uint32),
                         ("xhat", real * nx), ("u_i", real * nm), ("J", real * nm), ("detected", ctypes.c_int32)]
 
-        self.Out = Out
-        expected = [ctypes.sizeof(Out)] + [getattr(Out, f).offset for f in OUT_FIELDS]
-        got = [abi(1)] + [abi(2 + i) for i in range(len(OUT_FIELDS))]
-        if expected != got:
-            raise BuildError(f"ABI mismatch of {name}_out_t: ctypes {expected}, C {got}")
-        self.state = ctypes.create_string_buffer(abi(0))
-        self.init = getattr(self.dll, f"{name}_init")
-        self.init.argtypes, self.init.restype = [ctypes.c_void_p], None
-        self.set_comp = getattr(self.dll, f"{name}_set_compensation")
-        self.set_comp.argtypes, self.set_comp.restype = [ctypes.c_void_p, ctypes.c_int32], ctypes.c_int32
-        self.reset_fn = getattr(self.dll, f"{name}_reset")
-        self.reset_fn.argtypes, self.reset_fn.restype = [ctypes.c_void_p, real, real], None
-        self.track_fn = getattr(self.dll, f"{name}_track")
-        self.track_fn.argtypes, self.track_fn.restype = [ctypes.c_void_p, real, real], None
-        self.step_fn = getattr(self.dll, f"{name}_step")
-        self.step_fn.argtypes = [ctypes.c_void_p, real, real, ctypes.POINTER(Out)]
-        self.step_fn.restype = None
-        self.out = Out()
+        super().__init__(path, name, Out, OUT_FIELDS)
+        self.reset_fn = self.function(f"{name}_reset", [ctypes.c_void_p, real, real], None)
+        self.track_fn = self.function(f"{name}_track", [ctypes.c_void_p, real, real], None)
+        self.step_fn = self.function(f"{name}_step", [ctypes.c_void_p, real, real, ctypes.POINTER(Out)], None)
 
 
 @dataclass
-class CompiledController:
-    """A compiled controller, driven one sample at a time (see reference.StepController)."""
+class CompiledLibrary:
+    """A compiled controller (SISO or MIMO), driven one sample at a time."""
 
-    lib: _Lib
+    lib: ControllerLib
     folder: Path
 
     def reset(self, ftc: bool | str = True) -> None:
+        """``<name>_init``, then ``<name>_set_compensation`` in mode ``ftc``."""
         from .reference import mode_code
 
         self.lib.init(self.lib.state)
         if self.lib.set_comp(self.lib.state, mode_code(ftc)) != 0:
             raise BuildError(f"the library refused compensation mode {ftc!r} (no calibrated detector?)")
+
+
+@dataclass
+class CompiledController(CompiledLibrary):
+    """A compiled controller, driven one sample at a time (see reference.StepController)."""
+
+    lib: _Lib
+    folder: Path
 
     def step(self, y_meas: float, y_ref: float):
         L = self.lib

@@ -11,11 +11,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .build import compile_with_probe
+from .build import CompiledLibrary, ControllerLib, compile_with_probe
 from .codegen_mimo import render_mimo
-from .codes import MODES
 from .design.mimo import MimoDesign
-from .errors import BuildError
 
 OUT_FIELDS_MIMO = ("u", "f_hat", "xhat", "u_i", "J", "active", "status", "detected")
 """The fields of the MIMO ``<name>_out_t`` in order (the probe reports their offsets)."""
@@ -35,16 +33,13 @@ class MimoStep:
     detected: int  # bit j: fault j
 
 
-class MimoLib:
+class MimoLib(ControllerLib):
     """ctypes view of one compiled MIMO controller library."""
 
     def __init__(self, path: Path, d: MimoDesign, real: type) -> None:
         mm, name = d.mm, d.spec.name
-        self.dll = ctypes.CDLL(str(path))
         self.real, self.p, self.tracked = real, mm.p, tuple(mm.tracked)
         nx, nm, m, q = mm.n + mm.q, mm.Nm, mm.m, mm.q
-        abi = self.dll.mmd_abi
-        abi.restype, abi.argtypes = ctypes.c_size_t, [ctypes.c_int]
 
         class Out(ctypes.Structure):
             _fields_ = [("u", real * m), ("f_hat", real * q), ("xhat", real * nx), ("u_i", (real * m) * nm),
@@ -52,26 +47,13 @@ class MimoLib:
                         ("detected", ctypes.c_uint32)] + ([("reserved", ctypes.c_int32)]
                                                           if real is ctypes.c_double else [])
 
-        self.Out = Out
-        expected = [ctypes.sizeof(Out)] + [getattr(Out, f).offset for f in OUT_FIELDS_MIMO]
-        got = [abi(1)] + [abi(2 + i) for i in range(len(OUT_FIELDS_MIMO))]
-        if expected != got:
-            raise BuildError(f"ABI mismatch of {name}_out_t: ctypes {expected}, C {got}")
-        self.state = ctypes.create_string_buffer(abi(0))
-        self.Vec = real * mm.p
-        self.init = getattr(self.dll, f"{name}_init")
-        self.init.argtypes, self.init.restype = [ctypes.c_void_p], None
-        self.set_comp = getattr(self.dll, f"{name}_set_compensation")
-        self.set_comp.argtypes, self.set_comp.restype = [ctypes.c_void_p, ctypes.c_int32], ctypes.c_int32
-        self.step_fn = getattr(self.dll, f"{name}_step")
-        self.step_fn.argtypes = [ctypes.c_void_p, ctypes.POINTER(real), ctypes.POINTER(real), ctypes.POINTER(Out)]
-        self.step_fn.restype = None
-        self.VecU = real * mm.m
-        for attr, fn in (("reset_fn", "reset"), ("track_fn", "track")):  # (s, y_meas[NY], u_applied[NU])
-            f = getattr(self.dll, f"{name}_{fn}")
-            f.argtypes, f.restype = [ctypes.c_void_p, ctypes.POINTER(real), ctypes.POINTER(real)], None
-            setattr(self, attr, f)
-        self.out = Out()
+        super().__init__(path, name, Out, OUT_FIELDS_MIMO)
+        self.Vec, self.VecU = real * mm.p, real * mm.m
+        vec = ctypes.POINTER(real)
+        self.step_fn = self.function(f"{name}_step", [ctypes.c_void_p, vec, vec, ctypes.POINTER(Out)], None)
+        # (s, y_meas[NY], u_applied[NU])
+        self.reset_fn = self.function(f"{name}_reset", [ctypes.c_void_p, vec, vec], None)
+        self.track_fn = self.function(f"{name}_track", [ctypes.c_void_p, vec, vec], None)
 
 
 UNTRACKED_REFERENCE = float("nan")
@@ -79,17 +61,11 @@ UNTRACKED_REFERENCE = float("nan")
 
 
 @dataclass
-class CompiledMimo:
+class CompiledMimo(CompiledLibrary):
     """A compiled MIMO controller, driven one sample at a time."""
 
     lib: MimoLib
     folder: Path
-
-    def reset(self, ftc: bool | str = True) -> None:
-        mode = MODES[ftc] if isinstance(ftc, str) else int(bool(ftc))
-        self.lib.init(self.lib.state)
-        if self.lib.set_comp(self.lib.state, mode) != 0:
-            raise BuildError(f"the library refused compensation mode {ftc!r} (no calibrated detector?)")
 
     def step(self, y_meas: np.ndarray, y_ref: np.ndarray) -> MimoStep:
         """One sample: ``y_ref`` holds the references of the tracked outputs (p_t), placed at their
