@@ -14,12 +14,12 @@ import numpy as np
 import pytest
 
 from mmdesign.cli import main
-from mmdesign.errors import SpecError
 from mmdesign.plant import MimoNonlinearPlant, NonlinearPlant, parse_plant
 from mmdesign.reference_mimo import simulate_mimo
 from mmdesign.spec import load_spec
 
 from .conftest import SPECS
+from .test_plant import _problems
 
 TANKS = SPECS / "three_tank_plant.yaml"
 
@@ -36,12 +36,6 @@ TWO = textwrap.dedent("""\
         x2: (u2 + x1 - x2)/tau
       output: [x1, x1 + x2]
     """)
-
-
-def _problems(text: str) -> list:
-    with pytest.raises(SpecError) as exc:
-        parse_plant(text, "p.yaml")
-    return exc.value.problems
 
 
 def test_a_mimo_plant_section_reads_its_input_names_and_output_expressions():

@@ -5,22 +5,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mmdesign.errors import SpecError
 from mmdesign.plant import NonlinearPlant, parse_plant
 from mmdesign.uncertainty import Normal, Uniform, draw_plant, parameter_values
 
 from .conftest import SPECS, run_cli
-from .test_plant import SMALL, _line_of
+from .test_plant import SMALL, _line_of, _problems
 
 UNCERTAIN = SMALL.replace("  input: u\n", "  uncertainty:\n    tau: [80.0, 120.0]\n"
                                            "    k: {normal: [2.0, 0.2], clip: [1.5, 2.5]}\n  input: u\n")
 DEPENDENT = UNCERTAIN.replace("    k: 2.0\n", "    k: 2.0\n    k2: 2*k + tau\n")
-
-
-def _problems(text: str) -> list:
-    with pytest.raises(SpecError) as exc:
-        parse_plant(text, "p.yaml")
-    return exc.value.problems
 
 
 def test_both_forms_are_read_in_order():
