@@ -76,32 +76,21 @@ def spec_texts(draw, mimo: bool = False) -> str:
     ref0, ref1 = ("0.1", "-0.1") if len(tracked) == 1 else (str([0.1] * len(tracked)), str([-0.1] * len(tracked)))
     magnitude = "0.05" if q == 1 else str([0.05] * q)
     limits = "u_min: -1.0, u_max: 1.0, u_initial: 0.0" if m == 1 else f"u_min: -1.0, u_max: {[1.0] * m}, u_initial: 0.0"
-    if mimo:  # observer.kind other than uimo is refused for MIMO: not drawn
-        return f"""name: rnd
-sampling_time: {draw(st.sampled_from([0.1, 1.0, 60.0]))}
-partial_models:
-{chr(10).join(models)}
-activation: {{variable: u, centers: {centers}, sigma: {sigma}}}
-fault: {{F: {F}}}
-observer: {{decay_rate: {alpha}}}
-controller: {{Q: {{state: 1.0, integral: 0.1}}, R: 1.0, {limits}, tracked: {tracked}}}
-supervisor: {{{crit}{hyst}}}
-compensation: {draw(st.sampled_from(["always", "off", "gated"]))}
-scenarios:
-  - {{name: run, steps: 120, reference: [[0, {ref0}], [60, {ref1}]], fault: {{shape: step, start: 30, magnitude: {magnitude}}},
-     noise_std: 0.001, seed: 1, x0: {x0}}}
-"""
+    sampling_time = draw(st.sampled_from([0.1, 1.0, 60.0]))
+    if mimo:  # observer.kind other than uimo is refused for MIMO: drawn, not used
+        kind, limits = "", f"{limits}, tracked: {tracked}"
+    compensation = f"compensation: {draw(st.sampled_from(['always', 'off', 'gated']))}\n" if mimo else ""
     return f"""name: rnd
-sampling_time: {draw(st.sampled_from([0.1, 1.0, 60.0]))}
+sampling_time: {sampling_time}
 partial_models:
 {chr(10).join(models)}
 activation: {{variable: u, centers: {centers}, sigma: {sigma}}}
 fault: {{F: {F}}}
 observer: {{decay_rate: {alpha}{kind}}}
-controller: {{Q: {{state: 1.0, integral: 0.1}}, R: 1.0, u_min: -1.0, u_max: 1.0, u_initial: 0.0}}
+controller: {{Q: {{state: 1.0, integral: 0.1}}, R: 1.0, {limits}}}
 supervisor: {{{crit}{hyst}}}
-scenarios:
-  - {{name: run, steps: 120, reference: [[0, 0.1], [60, -0.1]], fault: {{shape: step, start: 30, magnitude: 0.05}},
+{compensation}scenarios:
+  - {{name: run, steps: 120, reference: [[0, {ref0}], [60, {ref1}]], fault: {{shape: step, start: 30, magnitude: {magnitude}}},
      noise_std: 0.001, seed: 1, x0: {x0}}}
 """
 
