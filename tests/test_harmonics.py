@@ -6,7 +6,6 @@ harmonic whose open-loop effect on y is about 0.03, 10% of the 0.30 reference.
 from __future__ import annotations
 
 import dataclasses
-import sys
 
 import numpy as np
 import pytest
@@ -14,7 +13,8 @@ import pytest
 from mmdesign.errors import DesignError, SpecError
 from mmdesign.spec import FaultSignal, parse_spec
 
-from .conftest import ROOT, require_tool, run_cli
+from .conftest import ROOT, run_cli
+from .test_observers import assert_c_verifies, assert_runs_processor_in_the_loop
 from .test_spec import mutate
 
 OBSERVER = "observer:\n  decay_rate: 0.1\n"
@@ -227,27 +227,13 @@ def test_the_harmonic_is_estimated_on_a_plant_it_was_not_tuned_for():
 
 @pytest.mark.slow
 def test_the_harmonic_design_verifies_c_against_python(harmonic_of):
-    from mmdesign.verify import verify_design
-
-    for kind in ("pimo", "filtered"):
-        report = verify_design(harmonic_of(kind))
-        assert report.ok, f"{kind}: {report}"
-        assert all(r.active_mismatches == 0 for r in report.runs)
+    assert_c_verifies(harmonic_of)
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("precision", ["double", "float"])
 def test_the_harmonic_design_runs_processor_in_the_loop(harmonic_of, precision, tmp_path):
-    require_tool("arm-none-eabi-gcc", "qemu-system-arm")
-    sys.path.insert(0, str(ROOT / "firmware"))
-    import target  # firmware/target.py
-
-    for kind in ("pimo", "filtered"):
-        d = harmonic_of(kind)
-        d = dataclasses.replace(d, spec=dataclasses.replace(d.spec, precision=precision))
-        sc = d.spec.scenarios[0]
-        traj, rc = target.pil_check(d, sc, precision, tmp_path / f"{kind}-{precision}")
-        assert len(traj.u) == sc.steps and rc.ok, f"{kind} {precision}: {[(s.signal, s.relative) for s in rc.signals]}"
+    assert_runs_processor_in_the_loop(harmonic_of, precision, tmp_path)
 
 
 @pytest.mark.slow

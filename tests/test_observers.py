@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -100,30 +101,45 @@ def test_every_kind_is_certified_in_numpy(kinds_of, name):
             assert c.noise_gain < 1.0  # the UIMO's f-hat takes all the noise (gain 1)
 
 
+PI_KINDS = ("pimo", "filtered")
+
+
+def assert_c_verifies(design_of_kind, label: str = "") -> None:
+    """The C of each PI kind's design (``design_of_kind(kind)``) equals the Python reference in every
+    scenario and mode, ``active`` at every sample too."""
+    from mmdesign.verify import verify_design
+
+    for kind in PI_KINDS:
+        report = verify_design(design_of_kind(kind))
+        assert report.ok, f"{label}{kind}: {report}"
+        assert all(r.active_mismatches == 0 for r in report.runs)
+
+
+def assert_runs_processor_in_the_loop(design_of_kind, precision: str, folder: Path) -> None:
+    """Each PI kind's design (``design_of_kind(kind)``) in ``precision`` on the Cortex-M4F under QEMU
+    (firmware/target.py): its first scenario, every sample, equals the reference."""
+    require_tool("arm-none-eabi-gcc", "qemu-system-arm")
+    sys.path.insert(0, str(ROOT / "firmware"))
+    import target  # firmware/target.py
+
+    for kind in PI_KINDS:
+        d = design_of_kind(kind)
+        d = dataclasses.replace(d, spec=dataclasses.replace(d.spec, precision=precision))
+        sc = d.spec.scenarios[0]
+        traj, rc = target.pil_check(d, sc, precision, folder / f"{kind}-{precision}")
+        assert len(traj.u) == sc.steps and rc.ok, f"{kind} {precision}: {[(s.signal, s.relative) for s in rc.signals]}"
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("name", ["numerical", "reactor"])
 def test_every_kind_verifies_c_against_python(kinds_of, name):
-    from mmdesign.verify import verify_design
-
-    for kind in ("pimo", "filtered"):
-        report = verify_design(kinds_of(name)[kind])
-        assert report.ok, f"{name} {kind}: {report}"
-        assert all(r.active_mismatches == 0 for r in report.runs)
+    assert_c_verifies(kinds_of(name).__getitem__, f"{name} ")
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("precision", ["double", "float"])
 def test_pi_kinds_run_processor_in_the_loop(kinds_of, precision, tmp_path):
-    require_tool("arm-none-eabi-gcc", "qemu-system-arm")
-    sys.path.insert(0, str(ROOT / "firmware"))
-    import target  # firmware/target.py
-
-    for kind in ("pimo", "filtered"):
-        d = kinds_of("numerical")[kind]
-        d = dataclasses.replace(d, spec=dataclasses.replace(d.spec, precision=precision))
-        sc = d.spec.scenarios[0]
-        traj, rc = target.pil_check(d, sc, precision, tmp_path / f"{kind}-{precision}")
-        assert len(traj.u) == sc.steps and rc.ok, f"{kind} {precision}: {[(s.signal, s.relative) for s in rc.signals]}"
+    assert_runs_processor_in_the_loop(kinds_of("numerical").__getitem__, precision, tmp_path)
 
 
 # ----------------------------------------------------------------- the claims, measured
