@@ -10,21 +10,14 @@ import dataclasses
 import numpy as np
 import pytest
 
-from mmdesign.errors import DesignError, SpecError
+from mmdesign.errors import DesignError
 from mmdesign.spec import FaultSignal, parse_spec
 
 from .conftest import ROOT, run_cli
-from .test_observers import assert_c_verifies, assert_runs_processor_in_the_loop
+from .test_observers import _problem, assert_c_verifies, assert_runs_processor_in_the_loop
 from .test_spec import mutate
 
 OBSERVER = "observer:\n  decay_rate: 0.1\n"
-
-
-def _problem(text: str) -> str:
-    with pytest.raises(SpecError) as info:
-        parse_spec(text, "s.yaml")
-    assert len(info.value.problems) == 1, str(info.value)
-    return info.value.problems[0].format("s.yaml")
 
 
 @pytest.mark.parametrize("observer, message", [
