@@ -48,7 +48,6 @@ class _Stages:
     build: Callable[[dict[str, str], Design, Path], Any]  # the compiled library of the C sources
     verify: Callable[[Design, Any], Any]  # the compiled library against the Python reference
     label: Callable[[Spec], str]  # after the spec's name on the first line printed
-    compile_unverified: bool  # compile the C with verification off too
 
 
 def _check_detectable(spec: Spec, d: Design, force: bool) -> None:
@@ -59,12 +58,11 @@ def _check_detectable(spec: Spec, d: Design, force: bool) -> None:
 
 SISO = _Stages(admit=lambda spec: None, check=_check_detectable,
                build=lambda library, d, folder: build_library(library, d, folder=folder),
-               verify=verify_design, label=lambda spec: "", compile_unverified=True)
+               verify=verify_design, label=lambda spec: "")
 MIMO = _Stages(admit=refuse_uncovered_spec, check=lambda spec, d, force: None,
                build=lambda library, d, folder: build_mimo_library(library, d, folder=folder),  # type: ignore[arg-type]
                verify=verify_mimo,  # type: ignore[arg-type]
-               label=lambda spec: f" (MIMO: m = {spec.inputs}, p = {spec.outputs}, q = {spec.faults})",
-               compile_unverified=False)
+               label=lambda spec: f" (MIMO: m = {spec.inputs}, p = {spec.outputs}, q = {spec.faults})")
 
 
 def generate(spec: Spec, out: Path, verify: bool = True, force: bool = False, firmware: Path | None = None) -> str:
@@ -73,10 +71,10 @@ def generate(spec: Spec, out: Path, verify: bool = True, force: bool = False, fi
     summary whose first line counts the files written. ``firmware``: the firmware.json whose figures
     the report, the README and the header show.
 
-    A SISO spec's C is compiled (also with ``verify`` off) and verified against the Python reference
-    (mmdesign.verify); a gated design whose detector misses its own scenarios' faults is refused unless
-    ``force``. A MIMO spec (issue 19) gets the MIMO library, verified against its reference
-    (mmdesign.verify_mimo; compiled only to verify); its C is refused (exit 3) where the spec uses what
+    The C is compiled with the strict flags (also with ``verify`` off: a C that does not compile is never
+    written) and verified against the Python reference (mmdesign.verify); a gated SISO design whose
+    detector misses its own scenarios' faults is refused unless ``force``. A MIMO spec (issue 19) gets
+    the MIMO library, verified against its reference (mmdesign.verify_mimo); its C is refused (exit 3) where the spec uses what
     the MIMO C does not cover (mmdesign.codegen_mimo.refuse_uncovered), before the design."""
     stages = SISO if spec.is_siso else MIMO
     stages.admit(spec)
@@ -87,15 +85,14 @@ def generate(spec: Spec, out: Path, verify: bool = True, force: bool = False, fi
     library = {k: v for k, v in files.items() if k.endswith((".c", ".h"))}
     files.update(committed_sources(d))  # the FMU's description and FMI wrapper (mmdesign fmu builds the FMU)
     checks: list[str] = []
-    if verify or stages.compile_unverified:
-        with tempfile.TemporaryDirectory(prefix="mmdesign-build-") as tmp:
-            lib = stages.build(library, d, Path(tmp))
-            if verify:
-                report = stages.verify(d, lib)
-                checks.append(report.text())
-                if not report.ok:
-                    raise VerifyError(report.text(), report)
-                files["report.html"] = render_report(d, report, firmware)
+    with tempfile.TemporaryDirectory(prefix="mmdesign-build-") as tmp:  # compiled also when not verified
+        lib = stages.build(library, d, Path(tmp))
+        if verify:
+            report = stages.verify(d, lib)
+            checks.append(report.text())
+            if not report.ok:
+                raise VerifyError(report.text(), report)
+            files["report.html"] = render_report(d, report, firmware)
     with atomic_dir(out) as folder:
         for fname, text in sorted(files.items()):
             (folder / fname).write_text(text)

@@ -37,3 +37,19 @@ def test_the_printed_file_count_is_the_files_written(tmp_path, kind, verify):
     assert lines[-1] == f"wrote {out}/: " + ", ".join(written)
     assert int(counted.group(2)) == len(written)
     assert ("report.html" in written) == verify and ("verified" in lines) == verify
+
+
+def test_generate_compiles_the_c_also_without_verification(tmp_path, monkeypatch):
+    """--no-verify skips the closed-loop comparison, not the compiler: a MIMO spec's C is built as a SISO
+    spec's is (it was not, until the two shared one stage sequence)."""
+    require_tool("gcc")
+    from mmdesign import pipeline
+    from mmdesign.spec import load_spec
+
+    built = []
+    real = pipeline.build_mimo_library
+    monkeypatch.setattr(pipeline, "build_mimo_library", lambda library, d, folder: built.append(sorted(library))
+                        or real(library, d, folder=folder))
+    spec = load_spec(_spec(tmp_path, "mimo"))
+    pipeline.generate(spec, tmp_path / "gen", verify=False)
+    assert built == [[f"{spec.name}.c", f"{spec.name}.h"]]
