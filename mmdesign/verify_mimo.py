@@ -23,7 +23,6 @@ import numpy as np
 from . import progress
 from .build_mimo import CompiledMimo, compiled_mimo
 from .design.mimo import MimoDesign
-from .errors import DesignError
 from .model_mimo import MimoPlant
 from .reference_mimo import MimoTrajectory, controller_step_mimo, initial_state_mimo
 from .spec import Scenario
