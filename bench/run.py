@@ -46,8 +46,9 @@ STEP_SIZES = (2, 4, 8, 16)
 SHIPPED_DESIGNS = (("numerical", ROOT / "specs" / "numerical.yaml"), ("reactor", ROOT / "specs" / "reactor.yaml"),
                    ("zones", ROOT / "specs" / "zones.yaml"), ("reactor_identified", ROOT / "specs" / "reactor_identified.yaml"),
                    ("three_tank", ROOT / "specs" / "three_tank.yaml"),
+                   ("three_tank_plant", ROOT / "specs" / "three_tank_plant.yaml"),
                    ("reactor2_plant", ROOT / "specs" / "reactor2_plant.yaml"))
-MIMO_DESIGNS = ("three_tank", "reactor2_plant")
+MIMO_DESIGNS = ("three_tank", "three_tank_plant", "reactor2_plant")
 DESIGN_SIZES = (2, 4, 6, 8, 16)
 BASELINE_TIMEOUT_S = 120.0  # the plain formulation from Nm = 8 on
 BASELINE_TIMEOUT_SMALL_S = 300.0  # Nm <= 6 (about 60-110 s expected at Nm = 6)
