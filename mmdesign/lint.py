@@ -92,6 +92,13 @@ def lint(spec: Spec, text: str) -> list[Problem]:
                      "(PBH rank of [A_i - z I; C_i] below its order), so the observer cannot estimate it",
                      "an observable pair (A_i, C_i)")
                 break
+    m, tracked = spec.inputs, spec.tracked
+    if m < len(tracked):  # design refuses it (mmdesign.design.mimo.require_inputs, exit 3)
+        at = ("controller", "tracked") if spec.controller.tracked is not None else ("controller",)
+        warn(at, "controller.tracked",
+             f"has {len(tracked)} tracked output(s) {list(tracked)} (every output when not given) for m = {m} "
+             "input(s); design will refuse it, since each integrator needs an input",
+             f"at most {m} tracked output(s), e.g. controller.tracked: [{', '.join(map(str, tracked[:m]))}], or more inputs")
     alpha, bound = spec.observer.decay_rate, decay_bound(spec.partial_models)
     if spec.observer.kind == "uimo" and alpha is not None and bound is not None and alpha > bound:
         i, rho = slowest_partial_pole(spec.partial_models)

@@ -707,6 +707,7 @@ def _read_model_list(ck: Checker) -> tuple[tuple[PartialModel, ...] | None, dict
     if len(value) > MAX_MODELS:
         ck.fail(("partial_models",), f"has {len(value)} partial models, beyond the limit", what)
         return None, dims
+    dims.update(_majority_dims(ck, value))
     models: list[PartialModel] = []
     for i in range(len(value)):
         p = ("partial_models", i)
@@ -744,6 +745,40 @@ def _read_model_list(ck: Checker) -> tuple[tuple[PartialModel, ...] | None, dict
             models.append(PartialModel(A, B[:, 0].copy() if B.shape[1] == 1 else B,
                                        C[0].copy() if C.shape[0] == 1 else C, label, op, x_init))
     return (tuple(models) if len(models) == len(value) else None), dims
+
+
+def _raw_channels(raw: Any, axis: int) -> int | None:
+    """The inputs (axis 1: columns of B_i) or outputs (axis 0: rows of C_i) that a raw YAML matrix
+    has, before it is checked: a list of rows, a flat list (one channel) or a number (one); None
+    for anything else (its own problem is reported where it is read)."""
+    if isinstance(raw, list) and raw and all(isinstance(r, list) and r for r in raw):
+        return len(raw[0]) if axis == 1 else len(raw)
+    if (isinstance(raw, list) and raw) or is_number(raw):
+        return 1
+    return None
+
+
+def _majority_dims(ck: Checker, value: list[Any]) -> dict[int, tuple[int, int]]:
+    """The number of inputs and outputs most partial models have, and the first model with it, when
+    that is more votes than the first model's own count: one model with a wrong B_i or C_i (even model 0)
+    is then one problem at that model, not one at every other model and every m- or p-sized key. The
+    first center (m coordinates when it is a list) and the rows of a matrix fault.F (p) vote too, so
+    that two models that disagree are settled by the rest of the spec."""
+    seeded: dict[int, tuple[int, int]] = {}
+    center = ck.get(("activation", "centers", 0))
+    F = ck.get(("fault", "F"))
+    extra = {1: len(center) if isinstance(center, list) and center else None,
+             0: len(F) if isinstance(F, list) and F and all(isinstance(r, list) for r in F) else None}
+    for axis, key in ((1, "B"), (0, "C")):
+        counts = [_raw_channels(d.get(key), axis) if isinstance(d, dict) else None for d in value]
+        known = [c for c in counts if c is not None]
+        if not known:
+            continue
+        votes = known + ([extra[axis]] if extra[axis] is not None else [])
+        best = max(set(known), key=lambda c: (votes.count(c), c == known[0]))
+        if votes.count(best) > votes.count(known[0]):
+            seeded[axis] = (best, counts.index(best))
+    return seeded
 
 
 def _check_io_matrix(ck: Checker, p: tuple[Any, ...], M: np.ndarray | None, n: int | None,

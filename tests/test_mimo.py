@@ -129,6 +129,32 @@ def test_a_wrong_mimo_shape_is_one_located_line(old, new, where, expected):
     assert line.startswith(where) and expected in line.split(", expected ", 1)[1] + line, line
 
 
+def test_a_wrong_b_or_c_in_the_first_model_is_one_line_at_that_model():
+    """m and p are what most partial models have, not what model 0 has: a third column typed into model 0's
+    B (or a missing row of its C) was 10 problems at every correct m-sized key and none at model 0's B."""
+    line = problem("    B: [[1.0, 0.2], [0.1, 0.8]]", "    B: [[1.0, 0.2, 0.0], [0.1, 0.8, 0.0]]")
+    assert line.startswith("duo.yaml:5:") and "partial_models[0].B: has 3 input columns where partial model 1 has 2" in line
+    line = problem("    C: [[1.0, 0.0], [0.0, 1.0]]", "    C: [[1.0, 0.0]]")
+    assert line.startswith("duo.yaml:6:") and "partial_models[0].C: has 1 output row where partial model 1 has 2" in line
+
+
+def test_check_warns_at_controller_when_there_are_fewer_inputs_than_tracked_outputs(tmp_path, capsys):
+    """check said "ok" on a spec that design then refused (m < p_t): it now says so at its line."""
+    text = (DUO.replace("    B: [[1.0, 0.2], [0.1, 0.8]]", "    B: [[1.0], [0.1]]")
+            .replace("    B: [[0.5, 0.4], [0.0, 0.6]]", "    B: [[0.5], [0.3]]").replace("centers: [[0, 0], [0.3, 0.3]]", "centers: [0, 1]")
+            .replace("sigma: [0.15, 0.2]", "sigma: 0.5").replace("R: [1.0, 2.0]", "R: 1.0").replace("u_max: [5, 4]", "u_max: 5"))
+    path = tmp_path / "simo.yaml"
+    path.write_text(text)
+    assert main(["check", str(path)]) == 0
+    err = [ln for ln in capsys.readouterr().err.splitlines() if "warning" in ln]
+    assert len(err) == 1 and err[0].startswith(f"{path}:14:3: warning: controller.tracked: has 2 tracked output(s)"), err
+    assert "expected at most 1 tracked output(s), e.g. controller.tracked: [0]" in err[0]
+    path.write_text(text.replace("  Q: {state", "  tracked: [1]\n  Q: {state").replace("[0.5, 0.2]", "0.2")
+                    .replace("[0.8, 0.6]", "0.6"))
+    assert main(["check", str(path)]) == 0
+    assert "controller.tracked" not in capsys.readouterr().err
+
+
 def test_the_three_tank_spec_is_valid_for_the_schema_and_its_old_path_still_works():
     """The MIMO examples live in specs/ beside the SISO ones (issue 19 names specs/three_tank_plant.yaml);
     specs/mimo/ keeps links to them under the paths of before."""
