@@ -1248,6 +1248,9 @@ def _read_scenarios(ck: Checker, models: tuple[PartialModel, ...] | None,
     return tuple(out) if ok else None
 
 
+_REF_WHAT = "a finite reference value y_c"
+
+
 def _read_reference(ck: Checker, p: tuple[Any, ...], steps: int | None, size: int | None = 1
                     ) -> tuple[tuple[tuple[int, float], ...], tuple[int, ...]] | None:
     """The reference list: ([k_start, y_c] pairs, the ramp of each entry in samples, 0 for a step). With
@@ -1257,7 +1260,7 @@ def _read_reference(ck: Checker, p: tuple[Any, ...], steps: int | None, size: in
         return None
     what = "a list of [k_start, y_c] pairs (or [k_start, y_c, ramp]) with increasing k_start, the first at k = 0"
     if is_number(value):  # a constant reference
-        y = _read_sized(ck, p, size, "a finite reference value y_c", "reference", "tracked output")
+        y = _read_sized(ck, p, size, _REF_WHAT, "reference", "tracked output")
         return None if y is None else (((0, y),), (0,))
     if not isinstance(value, list) or not value:
         ck.fail(p, f"is {kind(value)}", what)
@@ -1269,7 +1272,9 @@ def _read_reference(ck: Checker, p: tuple[Any, ...], steps: int | None, size: in
             ck.fail(p + (j,), f"is {kind(entry)}", "a pair [k_start, y_c] or a triple [k_start, y_c, ramp]")
             return None
         k = ck.integer(p + (j, 0), low=0, high=MAX_STEPS, what="an integer sample index k_start >= 0")
-        y = _read_sized(ck, p + (j, 1), size, "a finite reference value y_c", "reference", "tracked output")
+        y = _read_sized(ck, p + (j, 1), size, _REF_WHAT if size != 1 or not isinstance(entry[1], list) else
+                        _REF_WHAT + " (one number: the spec has one tracked output, controller.tracked)",
+                        "reference", "tracked output")
         ramp = 0
         if len(entry) == 3:
             ramp = ck.integer(p + (j, 2), low=1, high=MAX_STEPS, what="a ramp duration >= 1 sample")

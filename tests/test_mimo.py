@@ -155,6 +155,16 @@ def test_check_warns_at_controller_when_there_are_fewer_inputs_than_tracked_outp
     assert "controller.tracked" not in capsys.readouterr().err
 
 
+def test_a_list_of_references_with_one_tracked_output_says_why_a_number_is_expected():
+    """[k, [a, b]] with controller.tracked: [1] said only 'expected a finite reference value y_c', which reads
+    as a type error to someone who has two outputs; it now names the one tracked output."""
+    with pytest.raises(SpecError) as exc:
+        duo("  Q: {state", "  tracked: [1]\n  Q: {state")
+    lines = str(exc.value).splitlines()
+    assert len(lines) == 1 and "one number: the spec has one tracked output, controller.tracked" in lines[0], lines
+    assert lines[0].startswith("duo.yaml:24:") and "scenarios[0].reference[0][1]: is a list of 2 entries" in lines[0]
+
+
 def test_the_three_tank_spec_is_valid_for_the_schema_and_its_old_path_still_works():
     """The MIMO examples live in specs/ beside the SISO ones (issue 19 names specs/three_tank_plant.yaml);
     specs/mimo/ keeps links to them under the paths of before."""
