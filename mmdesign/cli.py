@@ -92,8 +92,9 @@ def cmd_design(args: argparse.Namespace) -> int:
     if spec.scenarios and not spec.is_siso:
         from .reference_mimo import simulate_mimo
 
-        _print_applied(d, {sc.name: simulate_mimo(d, sc, ftc=spec.compensation).active for sc in spec.scenarios},
-                       spec.compensation, args.spec)
+        runs = {sc.name: simulate_mimo(d, sc, ftc=spec.compensation) for sc in spec.scenarios}
+        _print_applied(d, {name: r.active for name, r in runs.items()}, spec.compensation, args.spec)
+        _warn_undetected(d, runs, args.spec)
     elif spec.scenarios:
         from .reference import simulate
 
@@ -131,6 +132,29 @@ def _print_applied(d, actives: dict, mode: str, spec_path: str, shown: tuple[str
               f"({', '.join(every.runs)}; compensation {mode}): the operating point never reaches its zone "
               f"(center {_center(d.mm.centers[i])}{unit}) or the {sup.criterion} rule never "
               "selects it", file=sys.stderr)
+
+
+def _warn_undetected(d, runs: dict, spec_path: str) -> None:
+    """Gated MIMO: one warning line per scenario fault j that its own run never sets bit j for. The
+    calibrated drift nu absorbs the fault-free model error (the observer's transient after a reference
+    change that ``detector.settle`` does not cover), and a fault below it is silently never compensated."""
+    import numpy as np
+
+    if d.spec.compensation != "gated" or not isinstance(d.detector, tuple):
+        return
+    for sc in d.spec.scenarios:
+        r = runs[sc.name]
+        if sc.fault is None or r.detected is None:
+            continue
+        f = np.asarray(sc.fault_signal(), dtype=float).reshape(len(r.detected), -1)
+        mask = np.asarray(r.detected, dtype=int)
+        for j, det in enumerate(d.detector):
+            if np.any(f[:, j] != 0) and not np.any(mask & (1 << j)):
+                print(f"warning: the detector of fault {j} never reports the fault of scenario {sc.name} "
+                      f"(largest |f_{j}| = {np.max(np.abs(f[:, j])):.4g}; CUSUM drift nu = {det.nu:.4g}, of which model "
+                      f"error {det.nu_model:.3g}), so gated compensation never compensates it; raise "
+                      f"detector.settle (now {det.settle}) beyond the observer's transient after a reference change, "
+                      "or use compensation: always", file=sys.stderr)
 
 
 def _center(c) -> str:

@@ -341,6 +341,24 @@ def test_gated_compensation_detects_and_isolates_each_fault_of_the_duo():
 
 # --------------------------------------------------------------------------- the command line
 
+def test_design_warns_when_a_gated_detector_never_reports_its_scenarios_fault(tmp_path, capsys):
+    """A fault below the calibrated drift was silently never detected nor compensated (the design said
+    nothing, and the run tracked 2 K off): design now names the fault, the drift and what to change."""
+    text = DUO.replace("sampling_time: 1.0", "sampling_time: 1.0\ncompensation: gated\ndetector: {settle: 20}")
+    text = text.replace("    fault: {shape: step, start: 120, magnitude: [0.1, -0.05]}",
+                        "    noise_std: 0.002\n    fault: {shape: step, start: 120, magnitude: [0.1, -0.05]}")
+    spec = tmp_path / "duo.yaml"
+    spec.write_text(text)
+    assert main(["design", str(spec), "--out", str(tmp_path / "d")]) == 0
+    assert "never reports" not in capsys.readouterr().err  # both faults are detected (the test above)
+    spec.write_text(text.replace("magnitude: [0.1, -0.05]", "magnitude: [0.1, -0.0001]"))
+    assert main(["design", str(spec), "--out", str(tmp_path / "d"), "--force"]) == 0
+    err = [ln for ln in capsys.readouterr().err.splitlines() if "never reports" in ln]
+    assert len(err) == 1 and err[0].startswith("warning: the detector of fault 1 never reports the fault of scenario run "
+                                               "(largest |f_1| = 0.0001; CUSUM drift nu = "), err
+    assert "raise detector.settle (now 20)" in err[0]
+
+
 def test_check_design_and_simulate_run_on_a_mimo_spec(tmp_path, capsys):
     spec = tmp_path / "duo.yaml"
     spec.write_text(DUO)
