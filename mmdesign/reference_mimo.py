@@ -16,7 +16,8 @@ One call of :func:`controller_step_mimo` is one sample k, in the blocks of ``ref
 3. e_i(k) = e_i(k-1) + T (y_c(k) - y~_t(k)) on the p_t tracked outputs, eq. (4)
 4. u_i(k) = -K_xi x-hat_i(k) - K_ei e_i(k) (+ u0_i + K_xi x0_i at an operating point), eq. (46)
 5. supervisor (argmin J(k-1), hysteresis, dwell; or the blend), conditional integration when the
-   applied law is beyond a limit on some input and the increment pushes it further there, u(k) =
+   applied law is beyond a limit on some input and the increment pushes it further there (with m > p_t
+   not while p_t inputs are free: :func:`spare_inputs`), u(k) =
    sat(u_active(k)) input by input (52), and with ``bumpless`` every integrator back-calculated,
    e_i(k) = e_i + K_ei^+ (u_i(k) - u(k)) (exact when m = p_t)
 6. mu(u(k)), c_i = C_i x-hat_i(k) + c0_i, w = A-bar x-hat(k) + B-bar u(k) + a-bar
@@ -204,6 +205,17 @@ def controller_track_mimo(d: MimoDesign, s: MimoState, y: np.ndarray, u_applied:
     return _sample(d, s, y, u_applied, ftc, manual=True)
 
 
+def spare_inputs(m: int, p_t: int, criterion: str, u_sel: np.ndarray, u_min: np.ndarray, u_max: np.ndarray) -> bool:
+    """m > p_t inputs, a switched law (not the blend), and at least p_t of its inputs inside their limits:
+    the free inputs can still bring the p_t tracked outputs to their references, so neither the
+    conditional integration nor the back-calculation of the applied law may act on the saturated ones
+    (they would hold a steady offset: docs/method.md, "MIMO anti-windup"). Always False when m = p_t,
+    whose loop is as before."""
+    if m <= p_t or criterion == "blend":
+        return False
+    return int(np.count_nonzero((u_sel > u_max) | (u_sel < u_min))) <= m - p_t
+
+
 def _pinv(M: np.ndarray) -> np.ndarray:
     return np.linalg.pinv(M)
 
@@ -313,6 +325,10 @@ def _sample(d: MimoDesign, s: MimoState, y_in: np.ndarray, second: np.ndarray, f
     else:
         u_held = u_sel + ke_sel @ delta_e  # the applied law with e(k) = e(k-1)
         windup = bool(np.any(((u_held > u_max) & (u_sel > u_held)) | ((u_held < u_min) & (u_sel < u_held))))
+        # m > p_t: while at least p_t inputs are inside their limits they can still track, so the
+        # increment is kept and the applied law is not back-calculated onto its saturated inputs
+        free = spare_inputs(mm.m, len(mm.tracked), sup.criterion, u_sel, u_min, u_max)
+        windup = windup and not free
         e_int = s.e.copy() if windup else e_new
         u_law = u_i + np.array([g.k_e @ delta_e for g in d.bank]) if windup else u_i
         u_unsat = u_held if windup else u_sel
@@ -323,6 +339,8 @@ def _sample(d: MimoDesign, s: MimoState, y_in: np.ndarray, second: np.ndarray, f
             e_next = s.e.copy()
         elif sup.transfer == "bumpless":
             e_next = np.array([e_int[i] + _pinv(g.k_e) @ (u_law[i] - u) for i, g in enumerate(d.bank)])
+            if free:
+                e_next[active] = e_int[active]
         else:
             e_next = e_int
 
