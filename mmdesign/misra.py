@@ -48,6 +48,10 @@ DEVIATIONS = (
     Deviation("2.5", r"^#define [A-Z0-9_]+_N\b",
               "<NAME>_N (the order n of the compact multimodel) is part of the documented header API for "
               "the integrator's own buffers, even where the library itself does not use it."),
+    Deviation("2.5", r"^#define [A-Z0-9_]+_COMPENSATION_[A-Z]+ ",
+              "The compensation modes are the documented argument values of <name>_set_compensation; a "
+              "MIMO design without a calibrated detector keeps COMPENSATION_GATED in its header (documented "
+              "there as unavailable) so that one application source serves every design."),
     Deviation("15.5", r"^\s*return;",
               "The early return of a corrupted state (STATUS_STATE_INVALID: u_safe, flag) keeps that path "
               "short and visible at the top of the step; a single exit would nest the whole step inside "
