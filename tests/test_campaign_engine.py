@@ -230,6 +230,16 @@ def test_a_campaign_out_named_like_a_file_is_refused(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
+def test_a_scenario_report_out_without_md_is_refused(tmp_path):
+    """Without --runs the report is one Markdown file: --out camp (a new user's folder-like name) wrote a
+    file named camp without an extension (a fresh-eyes MIMO review); now one line, exit 2, nothing written."""
+    for name in ("camp", "camp.csv"):
+        res = run_cli("campaign", SPECS / "numerical.yaml", "--out", tmp_path / name)
+        lines = res.stderr.strip().splitlines()
+        assert res.returncode == 2 and len(lines) == 1 and "expected --out FILE.md" in lines[0], res.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
 # --------------------------------------------------------------------------- Dask
 
 
