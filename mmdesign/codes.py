@@ -1,7 +1,8 @@
 """What the Python reference and the generated C share: mode and status codes, unit roundoffs.
 
 One definition: :mod:`mmdesign.reference` uses the numbers, :mod:`mmdesign.codegen` feeds the
-names, numbers and descriptions to ``templates/controller.h.j2``, which writes them as the
+names, numbers and descriptions to the headers (``templates/controller.h.j2``, ``controller_mimo.h.j2``), whose
+shared macro (``templates/_controller_common.j2``, ``codes_and_real_type``) writes them as the
 ``<NAME>_COMPENSATION_*`` and ``<NAME>_STATUS_*`` macros of the header.
 """
 from __future__ import annotations
