@@ -416,10 +416,10 @@ def cmd_campaign(args: argparse.Namespace) -> int:
                              "expected --out DIR")
         check_output_dir(args.out, "--out")
         return run(args, _plant_spec_of, lambda spec: _design(spec, args, 0))
+    check_output_file(args.out, "--out")  # the scenario report: a file
     if Path(args.out).suffix.lower() != ".md":  # a bare name would be written as a file without extension
         raise UsageError(f"--out {args.out}: the scenario report is Markdown, expected --out FILE.md "
                          "(a folder is for the Monte Carlo campaign, with --runs N)")
-    check_output_file(args.out, "--out")  # the scenario report: a file
     if not specs[0].is_siso:
         return mimo.run(args, args.spec, specs, lambda spec, i: _design(spec, args, i), _plant_spec_of)
     locked = [(path, _spec(path)) for path in (getattr(args, "locked_in", None) or ())]  # refused before any run

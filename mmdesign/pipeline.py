@@ -58,10 +58,10 @@ def _check_detectable(spec: Spec, d: Design, force: bool) -> None:
 
 SISO = _Stages(admit=lambda spec: None, check=_check_detectable,
                build=lambda library, d, folder: build_library(library, d, folder=folder),
-               verify=verify_design, label=lambda spec: "")
+               verify=lambda d, lib: verify_design(d, lib), label=lambda spec: "")
 MIMO = _Stages(admit=refuse_uncovered_spec, check=lambda spec, d, force: None,
                build=lambda library, d, folder: build_mimo_library(library, d, folder=folder),  # type: ignore[arg-type]
-               verify=verify_mimo,  # type: ignore[arg-type]
+               verify=lambda d, lib: verify_mimo(d, lib),  # type: ignore[arg-type]
                label=lambda spec: f" (MIMO: m = {spec.inputs}, p = {spec.outputs}, q = {spec.faults})")
 
 

@@ -95,13 +95,15 @@ def test_verify_exit_status_4_on_mismatch(monkeypatch, designs):
 
     verify = importlib.import_module("mmdesign.verify")  # the module: mmdesign.verify is the API's function
 
-    real = verify.compare
+    real = verify.simulate_with
 
-    def broken(py, c, d, *a, **kw):
-        c.u = c.u + 1e-6  # a C controller that is off by 1e-6
-        return real(py, c, d, *a, **kw)
+    def broken(controller, *a, **kw):
+        run = real(controller, *a, **kw)
+        if kw.get("backend", "c") == "c":  # the compiled C only (not the sensitivity probes' Python runs)
+            run.u = run.u + 1e-6  # a C controller that is off by 1e-6
+        return run
 
-    monkeypatch.setattr(verify, "compare", broken)
+    monkeypatch.setattr(verify, "simulate_with", broken)
     assert main(["verify", str(SPECS / "numerical.yaml")]) == 4
 
 
