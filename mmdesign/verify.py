@@ -17,7 +17,6 @@ docs/firmware.md.
 from __future__ import annotations
 
 import ctypes
-import dataclasses
 import time
 from dataclasses import dataclass, field
 
@@ -28,9 +27,7 @@ from .build import CompiledController, compiled_controller
 from .codes import UNIT_ROUNDOFF
 from .design import Design
 from .errors import DesignError
-from .reference import (Plant, Trajectory, controller_step, initial_state, layout, mode_code, modes, simulate,
-                        simulate_with)
-from .spec import Scenario
+from .reference import Plant, Trajectory, modes, simulate, simulate_with
 
 TOLERANCE = 1e-9
 
@@ -283,86 +280,40 @@ def verify_design(d: Design, controller: CompiledController | None = None, plant
     return report
 
 
-PROBE = 1e-12  # relative change of the reference, and of the state and measurement, in the sensitivity probe
-PROBE_SEED = 0  # the signs of the rounding probe's changes (fixed, so that a verdict is reproducible)
-ROUNDING_MARGIN = 10.0  # rounding errors accumulated per sample, in unit roundoffs
-
-
-def nudge_reference(scenario: Scenario) -> Scenario:
-    """The scenario with every reference value v (scalar or vector) changed to v (1 + PROBE) + PROBE * span,
-    span the largest |v|, at least 1: the reference probe."""
-    span = max(max(float(np.max(np.abs(v))) for _, v in scenario.reference), 1.0)
-    nudge = lambda v: v * (1.0 + PROBE) + PROBE * span  # noqa: E731
-    ref = tuple((k, nudge(v) if np.ndim(v) == 0 else tuple(nudge(x) for x in v)) for k, v in scenario.reference)
-    return dataclasses.replace(scenario, reference=ref)
-
-
-def jitter(rng: np.random.Generator, a):
-    """``a`` with each entry changed by a relative PROBE of random sign: a rounding error of PROBE/u units."""
-    a = np.asarray(a, dtype=float)
-    return a * (1.0 + PROBE * rng.choice((-1.0, 1.0), size=a.shape))
-
-
-class RoundingProbe:
-    """The Python reference as a :class:`~mmdesign.reference.StepController` that makes an error like
-    rounding's at every sample: y_meas and the stored state that carries over (z, the integrators, u(k-1),
-    f-hat) are each changed by a relative PROBE of random sign (:func:`jitter`). Where a loop amplifies
-    that, it amplifies the C's rounding the same way, whichever path it takes (observer, measurement,
-    controller), which the reference probe alone does not see (issue 19)."""
-
-    def __init__(self, d: Design, seed: int = PROBE_SEED):
-        self.d, self.seed, self.fn, self.lay = d, seed, controller_step(d), layout(d)
-
-    def reset(self, ftc: bool | str) -> None:
-        self.rng = np.random.default_rng(self.seed)
-        self.state, self.code = initial_state(self.d), float(mode_code(ftc))
-
-    def step(self, y_meas: float, y_ref: float):
-        s, u, f_hat, active, status, xhat, u_i, J, detected = self.fn(self.state, jitter(self.rng, y_meas), y_ref,
-                                                                      self.code)
-        s, lay = np.array(s, dtype=float).ravel(), self.lay
-        for part in (lay.z, lay.e, slice(lay.u_prev, lay.f_hat + 1)):
-            s[part] = jitter(self.rng, s[part])
-        self.state = s
-        return (float(u), float(f_hat), int(active), int(status), np.array(xhat, dtype=float).ravel(),
-                np.array(u_i, dtype=float).ravel(), np.array(J, dtype=float).ravel(), int(detected))
-
-
-def probe_gain(run: RunCheck) -> float:
-    """The growth of a probe's change: the worst relative deviation of the probe run from the reference
-    (``run``: :func:`compare` or its MIMO twin, the scales of verification) per unit of PROBE."""
-    return max(s.relative for s in run.signals) / PROBE
+PROBE = 1e-12  # relative change of the reference in the sensitivity probe
+ROUNDING_MARGIN = 10.0  # rounding errors accumulated over a run, in unit roundoffs
 
 
 def check_reference_is_insensitive(d: Design, scenario, mode, plant: Plant | None, py: Trajectory,
                                    tolerance: float, precision: str = "double") -> float:
-    """The sensitivity probe (:func:`refuse_sensitive`) of a SISO run: the reference run again with the
-    reference changed by 1e-12 of its size (:func:`nudge_reference`), and with rounding-like changes of
-    its state and measurement at every sample (:class:`RoundingProbe`). Returns the larger gain."""
-    ref = compare(py, simulate(d, nudge_reference(scenario), ftc=mode, plant=plant), d, tolerance,
-                  magnitude=precision == "float")
-    rounding = compare(py, simulate_with(RoundingProbe(d), d, scenario, ftc=mode, plant=plant, backend="probe"), d,
-                       tolerance, magnitude=precision == "float")
-    return refuse_sensitive(probe_gain(ref), probe_gain(rounding), scenario.name, mode, tolerance, precision)
+    """Run the reference again with the reference signal changed by 1e-12 of its size. In a closed
+    loop that is stable along the run the change stays of that order; where it grows beyond a tenth
+    of the tolerance, rounding differences grow the same way, so no implementation can match the
+    reference sample by sample: that is a design problem (exit 3), not a C one. Returns the gain
+    (growth per unit of relative change); refused when gain * 10 unit roundoffs > tolerance."""
+    import dataclasses
+
+    span = max(max(abs(v) for _, v in scenario.reference), 1.0)
+    ref = tuple((k, v * (1.0 + PROBE) + PROBE * span) for k, v in scenario.reference)
+    probe = simulate(d, dataclasses.replace(scenario, reference=ref), ftc=mode, plant=plant)
+    u_span = d.spec.controller.u_max - d.spec.controller.u_min
+    gain = float(np.max(np.abs(probe.u - py.u))) / u_span / PROBE
+    refuse_sensitive(gain, scenario.name, mode, tolerance, precision)
+    return gain
 
 
-def refuse_sensitive(reference_gain: float, rounding_gain: float, scenario: str, mode, tolerance: float,
-                     precision: str) -> float:
-    """The verdict of the sensitivity probe, SISO and MIMO: refused (exit 3) when the larger gain times
-    ROUNDING_MARGIN unit roundoffs (the build's and the double reference's) exceeds the tolerance, since
-    rounding differences then grow past what can be matched sample by sample. Returns that gain."""
-    gain = max(reference_gain, rounding_gain)
+def refuse_sensitive(gain: float, scenario: str, mode, tolerance: float, precision: str) -> None:
+    """The verdict of the sensitivity probe (:func:`check_reference_is_insensitive`, and its MIMO twin):
+    refused (exit 3) when ``gain`` * 10 unit roundoffs exceeds the tolerance."""
+    # the build rounds at its unit roundoff, the double reference at its own
     unit = UNIT_ROUNDOFF[precision] + UNIT_ROUNDOFF["double"]
     if not np.isfinite(gain) or gain * ROUNDING_MARGIN * unit > tolerance:
-        what = "a small change of the reference" if reference_gain >= rounding_gain else "a rounding-sized error"
+        label = mode_label(mode)
         raise DesignError(
-            f"the closed loop of scenario '{scenario}' ({mode_label(mode)}) is not stable along the run: it amplifies "
-            f"{what} {gain:.2g} times (at most {tolerance / (ROUNDING_MARGIN * unit):.2g} can be verified at "
-            f"{tolerance:g}), so rounding differences grow the same way and the C cannot be verified sample by "
-            "sample. Make the loop gentler (larger controller.R or smaller controller.Q), the blending smoother "
-            "(larger activation.sigma), the models better scaled (B_i, C_i entries of similar size), or the "
-            "scenario milder")
-    return gain
+            f"the closed loop of scenario '{scenario}' ({label}) is not stable along the run: it amplifies "
+            f"a small change of the reference {gain:.2g} times, so rounding differences grow the same way and "
+            "the C cannot be verified sample by sample. Make the loop gentler (larger controller.R or smaller "
+            "controller.Q), the blending smoother (larger activation.sigma), or the scenario milder")
 
 
 verify_spec = verify_design

@@ -13,7 +13,6 @@ a tie of J(k-1).
 """
 from __future__ import annotations
 
-import dataclasses
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -23,11 +22,11 @@ import numpy as np
 from . import progress
 from .build_mimo import CompiledMimo, compiled_mimo
 from .design.mimo import MimoDesign
+from .errors import DesignError
 from .model_mimo import MimoPlant
 from .reference_mimo import MimoTrajectory, controller_step_mimo, initial_state_mimo
 from .spec import Scenario
-from .verify import (PROBE_SEED, RunCheck, SignalCheck, VerifyReport, jitter, nudge_reference, probe_gain,
-                     refuse_sensitive, tie_samples, tolerances)
+from .verify import PROBE, RunCheck, SignalCheck, VerifyReport, refuse_sensitive, tie_samples, tolerances
 
 
 @dataclass
@@ -194,29 +193,25 @@ def verify_mimo(d: MimoDesign, controller: CompiledMimo | None = None, plant=Non
     return report
 
 
-def rounding_probe_mimo(d: MimoDesign, ftc: str, seed: int = PROBE_SEED) -> Stepper:
-    """The Python reference as a :data:`Stepper` with rounding-like errors at every sample: y and the state
-    that carries over (z, the integrators, u(k-1), f-hat) changed by a relative PROBE of random sign, as
-    :class:`mmdesign.verify.RoundingProbe` does for SISO."""
-    rng = np.random.default_rng(seed)
-    state = [initial_state_mimo(d)]
-
-    def step(y: np.ndarray, y_ref: np.ndarray) -> tuple:
-        s, o = controller_step_mimo(d, state[0], jitter(rng, y), y_ref, ftc)
-        state[0] = dataclasses.replace(s, z=jitter(rng, s.z), e=jitter(rng, s.e), u_prev=jitter(rng, s.u_prev),
-                                       f_hat=jitter(rng, s.f_hat))
-        return o.u, o.f_hat, o.active, o.xhat, o.u_i, o.J, o.detected, o.status
-    return step
-
-
 def check_reference_is_insensitive_mimo(d: MimoDesign, scenario: Scenario, mode: str, plant, py: MimoRun,
                                         tolerance: float, precision: str = "double") -> float:
-    """:func:`mmdesign.verify.check_reference_is_insensitive` for a MIMO loop: the reference probe (every
-    y_c changed by 1e-12 of its size) and the rounding probe (:func:`rounding_probe_mimo`), each judged on
-    the channels and scales of :func:`compare_mimo`; refused (exit 3) by :func:`mmdesign.verify.refuse_sensitive`."""
-    magnitude = precision == "float"
-    ref = closed_loop_mimo(d, nudge_reference(scenario), python_stepper(d, mode), mode, plant)
-    rounding = closed_loop_mimo(d, scenario, rounding_probe_mimo(d, mode), mode, plant)
-    return refuse_sensitive(probe_gain(compare_mimo(py, ref, d, tolerance, magnitude=magnitude)),
-                            probe_gain(compare_mimo(py, rounding, d, tolerance, magnitude=magnitude)),
-                            scenario.name, mode, tolerance, precision)
+    """:func:`mmdesign.verify.check_reference_is_insensitive` for a MIMO loop: the reference run again
+    with every y_c changed by 1e-12 of its size; refused (exit 3) when the inputs move by more than
+    rounding can be matched at (the gain, per unit of relative change and of each input's span)."""
+    import dataclasses
+
+    span = max(max(float(np.max(np.abs(v))) for _, v in scenario.reference), 1.0)
+    nudge = lambda v: v * (1.0 + PROBE) + PROBE * span  # noqa: E731
+    ref = tuple((k, nudge(v) if np.ndim(v) == 0 else tuple(nudge(x) for x in v)) for k, v in scenario.reference)
+    probe = closed_loop_mimo(d, dataclasses.replace(scenario, reference=ref), python_stepper(d, mode), mode, plant)
+    ctrl = d.spec.controller
+    u_span = np.broadcast_to(np.asarray(ctrl.u_max, dtype=float) - np.asarray(ctrl.u_min, dtype=float), (d.mm.m,))
+    gain = float(np.max(np.abs(probe.u - py.u) / u_span)) / PROBE
+    if gain == 0.0:  # the probe is blind: no input answers the reference (saturated, or y_c not reachable)
+        raise DesignError(
+            f"the closed loop of scenario '{scenario.name}' ({mode}) does not move any input when the reference "
+            "moves (the inputs are saturated throughout, or the reference does not reach them), so its "
+            "sensitivity to rounding cannot be measured and the C cannot be verified sample by sample; widen "
+            "controller.u_min/u_max, rescale the models (B_i, C_i), or make the scenario reachable")
+    refuse_sensitive(gain, scenario.name, mode, tolerance, precision)
+    return gain

@@ -95,13 +95,9 @@ supervisor: {{{crit}{hyst}}}
 """
 
 
-# derandomized under CI, so that a run is reproducible; locally every run explores new specs.
-# MMDESIGN_RANDOM_EXAMPLES=N draws N specs in each test instead (a longer hunt, e.g. 200).
-EXAMPLES = int(os.environ.get("MMDESIGN_RANDOM_EXAMPLES", "0"))
-
-
+# derandomized under CI, so that a run is reproducible; locally every run explores new specs
 @pytest.mark.slow
-@settings(max_examples=EXAMPLES or 20, deadline=None, suppress_health_check=list(HealthCheck),
+@settings(max_examples=20, deadline=None, suppress_health_check=list(HealthCheck),
           derandomize=bool(os.environ.get("CI")))
 @given(spec_texts())
 def test_random_specs_verify_or_are_refused_cleanly(tmp_path_factory, text):
@@ -120,7 +116,7 @@ def test_random_specs_verify_or_are_refused_cleanly(tmp_path_factory, text):
 
 
 @pytest.mark.slow
-@settings(max_examples=EXAMPLES or 10, deadline=None, suppress_health_check=list(HealthCheck),
+@settings(max_examples=10, deadline=None, suppress_health_check=list(HealthCheck),
           derandomize=bool(os.environ.get("CI")))
 @given(spec_texts(mimo=True))
 def test_random_mimo_specs_design_simulate_and_verify_or_are_refused_cleanly(tmp_path_factory, text):
